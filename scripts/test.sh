@@ -1,7 +1,26 @@
 #!/usr/bin/env bash
 # Run ardemo's test suite (all of it, the slow and browser tests too). Extra args go to pytest.
-source "$(dirname "$0")/_venv.sh" dev
-if [ -f scripts/install_browser.sh ]; then
-  bash scripts/install_browser.sh
-fi
+# Each issue's optional extras and system installs have their own line below (keep them apart).
+EXTRAS="dev"
+
+# extras for the real Fetch (issue 9):
+
+# extras for learning (issue 10):
+
+# extras for generation / fan-out (issue 11):
+
+# extras for review / viewer (issue 12):
+
+source "$(dirname "$0")/_venv.sh" "$EXTRAS"
+
+bash scripts/install_browser.sh
+
+# system installs for the real Fetch (issue 9):
+
+# separate venvs for export readers (issue 10):
+
+# installs for generation / fan-out (issue 11):
+
+# installs for review / viewer (issue 12):
+
 exec .venv/bin/python -m pytest -q "$@"

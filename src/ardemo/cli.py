@@ -283,6 +283,36 @@ def serve(
     console.print(table)
 
 
+# --- robot commands (issue 9: check, replay, sim-fetch) ---
+# (add this section's commands below this line)
+
+# --- end of section ---
+
+
+# --- review commands (issue 12: review, view) ---
+# (add this section's commands below this line)
+
+# --- end of section ---
+
+
+# --- learning commands (issue 10: train, eval) ---
+# (add this section's commands below this line)
+
+# --- end of section ---
+
+
+# --- export commands (issue 10: export) ---
+# (add this section's commands below this line)
+
+# --- end of section ---
+
+
+# --- generation commands (issue 11: generate) ---
+# (add this section's commands below this line)
+
+# --- end of section ---
+
+
 def main() -> None:
     """Console-script entry point: run the Typer app, turning ArdemoError into one sentence."""
     from .errors import ArdemoError
