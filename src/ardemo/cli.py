@@ -285,6 +285,166 @@ def serve(
 
 # --- robot commands (issue 9: check, replay, sim-fetch) ---
 # (add this section's commands below this line)
+robot_app = typer.Typer(no_args_is_help=True, help="The real Fetch over ROS1: safety check, replay, a MuJoCo stand-in (sim-fetch).")
+app.add_typer(robot_app, name="robot")
+
+
+def _check_options(speed: float, margin: float):
+    from .ros import CheckOptions
+
+    return CheckOptions(speed=speed, margin=margin).validated()
+
+
+def plan_table(plan) -> Table:
+    """One row per joint of a checked plan (the same numbers as ``--json``)."""
+    d = plan.to_dict()
+    verdict = "[green]ok[/]" if plan.ok else "[red]REFUSED[/]"
+    table = Table(title=f"{plan.episode}: {verdict}  {d['episode_duration']:.1f} s recorded -> {d['duration']:.1f} s planned "
+                        f"at speed {plan.options.speed:g}, move to start {d['move_to_start_duration']:.1f} s")
+    for col in ("joint", "turns", "travel", "range (rad)", "limits", "vel", "acc", "start vel"):
+        table.add_column(col, justify="left" if col == "joint" else "right")
+    for j in d["joints"]:
+        lim = "continuous" if j["continuous"] else f"{j['lower_limit']:.2f}…{j['upper_limit']:.2f}"
+        table.add_row(j["joint"].removesuffix("_joint"), f"{j['turns_shifted']:+d}", f"{j['travel']:.2f}", f"{j['min']:.2f}…{j['max']:.2f}", lim,
+                      f"{j['peak_velocity_fraction']:.2f}", f"{j['peak_acceleration_fraction']:.2f}", f"{j['start_peak_velocity_fraction']:.2f}")
+    table.add_section()
+    ev = ", ".join(f"{e['command']} at {e['time']:.2f} s" for e in d["gripper_events"])
+    table.caption = f"vel, acc: peak / MoveIt limit (at most --speed); turns: whole turns shifted to the start. Gripper: {ev}"
+    return table
+
+
+def _write_json(path: Path, payload) -> None:
+    import json
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(payload, indent=2))
+    console.print(f"wrote {path}")
+
+
+@robot_app.command("check")
+def robot_check(
+    source: Path = typer.Argument(..., help="an episode file (.h5) or a dataset folder"),
+    speed: float = typer.Option(0.5, "--speed", help="fraction of the MoveIt velocity/acceleration limits"),
+    start: Optional[str] = typer.Option(None, "--start", help="measured start joints, 7 comma-separated rad (default: the episode's first sample as the robot reports it)"),
+    from_robot: bool = typer.Option(False, "--from-robot", help="read the start from the robot's /joint_states"),
+    master: Optional[str] = typer.Option(None, "--master", help="ROS master URI for --from-robot (default ROS_MASTER_URI)"),
+    margin: float = typer.Option(0.01, "--margin", help="rad a revolute joint must stay away from its limits"),
+    task: Optional[str] = typer.Option(None, "--task", help="only this task's episodes of a dataset"),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="write the same numbers as JSON"),
+) -> None:
+    """Plan the trajectory a replay would send to a real Fetch and refuse what the arm must not do (exit 1, one line per reason)."""
+    from .ros import load_episodes, parse_joints, plan_episode
+
+    opts = _check_options(speed, margin)
+    if start is not None and from_robot:
+        raise typer.BadParameter("give --start or --from-robot, not both.", param_hint="--start")
+    q0 = parse_joints(start) if start is not None else None
+    if from_robot:
+        from .ros.client import FetchClient
+
+        q0 = FetchClient(master, name="ardemo_check").wait_for_joints()
+    episodes = load_episodes(source, task)
+    if not episodes:
+        raise typer.BadParameter(f"no episodes in {source}.", param_hint="SOURCE")
+    plans = [plan_episode(ep, q0, opts) for _, ep in episodes]
+    if len(plans) == 1:
+        console.print(plan_table(plans[0]))
+    else:
+        table = Table(title=f"safety check of {len(plans)} episodes at speed {opts.speed:g}")
+        for col in ("episode", "verdict", "recorded s", "planned s", "max vel / limit", "max acc / limit", "reasons"):
+            table.add_column(col, justify="right" if col.endswith(("s", "limit")) else "left")
+        for p in plans:
+            table.add_row(p.episode, "[green]ok[/]" if p.ok else "[red]REFUSED[/]", f"{p.episode_duration:.1f}", f"{p.duration:.1f}",
+                          f"{p.peak_velocity.max():.2f}", f"{p.peak_acceleration.max():.2f}", str(len(p.reasons)))
+        console.print(table)
+    if json_out is not None:
+        _write_json(json_out, [p.to_dict() for p in plans] if len(plans) > 1 else plans[0].to_dict())
+    refused = [p for p in plans if not p.ok]
+    for p in refused:
+        for r in p.reasons:
+            err_console.print(f"refused: {p.episode}: {r}", markup=False, highlight=False, soft_wrap=True)
+    if refused:
+        raise typer.Exit(1)
+
+
+@robot_app.command("replay")
+def robot_replay(
+    source: Path = typer.Argument(..., help="an episode file (.h5) or a dataset folder (every episode, in turn)"),
+    master: Optional[str] = typer.Option(None, "--master", help="ROS master URI, e.g. http://fetch1:11311 (default ROS_MASTER_URI)"),
+    speed: float = typer.Option(0.5, "--speed", help="fraction of the MoveIt velocity/acceleration limits"),
+    real: bool = typer.Option(False, "--real", help="allow moving a robot that does not declare itself simulated"),
+    gripper_effort: float = typer.Option(0.0, "--gripper-effort", help="gripper max_effort in N (0 = the gripper's maximum)"),
+    margin: float = typer.Option(0.01, "--margin", help="rad a revolute joint must stay away from its limits"),
+    sim_scene: bool = typer.Option(False, "--sim-scene", help="sim-fetch only: place each episode's scene first and report the task's verdict"),
+    task: Optional[str] = typer.Option(None, "--task", help="only this task's episodes of a dataset"),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="write the results as JSON"),
+) -> None:
+    """Replay episodes on a Fetch through its standard controllers (ROS1 actions), after the safety check."""
+    from .ros import load_episodes
+    from .ros.client import FetchClient
+    from .ros.errors import CheckFailed, GoalFailed
+    from .ros.replay import replay_on_robot
+
+    import signal
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # Ctrl-C must stop the arm, also from a background job
+    opts = _check_options(speed, margin)
+    episodes = load_episodes(source, task)
+    if not episodes:
+        raise typer.BadParameter(f"no episodes in {source}.", param_hint="SOURCE")
+    client = FetchClient(master)
+    results, failures = [], []
+    with progress_bar() as bar:
+        for path, ep in episodes:
+            if sim_scene:
+                client.load_scene(str(path.resolve()), ep.id)
+            job = bar.add_task(f"replay {ep.id}", total=1000)
+            try:
+                r = replay_on_robot(client, ep, opts, real=real, gripper_effort=gripper_effort, judge=sim_scene,
+                                    progress=lambda f, job=job: bar.update(job, completed=int(1000 * f)))
+                results.append(r.to_dict())
+            except (CheckFailed, GoalFailed) as exc:
+                if len(episodes) == 1:
+                    raise
+                failures.append(f"{ep.id}: {exc}")
+                results.append({"episode": ep.id, "task": ep.task, "error": str(exc), "success": False if sim_scene else None})
+    table = Table(title=f"replay of {len(episodes)} episodes on {client.master}")
+    for col in ("episode", "arm", "planned s", "final error rad", "gripper", "task success"):
+        table.add_column(col, justify="right" if col.endswith(("s", "rad")) else "left")
+    for r in results:
+        grip = ", ".join(f"{g['command']}:{g['state'].lower()}{' (stalled)' if g.get('stalled') else ''}" for g in r.get("gripper", []))
+        ok = r.get("success")
+        table.add_row(r["episode"], r.get("arm_state", "[red]failed[/]"), f"{r.get('duration', 0):.1f}",
+                      f"{r['final_error']:.4f}" if r.get("final_error") is not None else "", grip,
+                      "" if ok is None else ("[green]yes[/]" if ok else "[red]no[/]"))
+    console.print(table)
+    if sim_scene:
+        n_ok = sum(bool(r.get("success")) for r in results)
+        console.print(f"task success in sim-fetch: {n_ok}/{len(results)}")
+    if json_out is not None:
+        _write_json(json_out, results)
+    for f in failures:
+        err_console.print(f"failed: {f}", markup=False, highlight=False, soft_wrap=True)
+    if failures:
+        raise typer.Exit(1)
+
+
+@robot_app.command("sim-fetch")
+def robot_sim_fetch(
+    task: str = typer.Option("pick_place", "--task", help="scene to simulate when no --scene is given"),
+    scene: Optional[Path] = typer.Option(None, "--scene", help="an episode file whose block / goal / waypoints to place"),
+    time_scale: float = typer.Option(1.0, "--time-scale", help="simulated seconds per wall second (ROS time is the sim's /clock); 0 = as fast as possible"),
+    trace: Optional[Path] = typer.Option(None, "--trace", help="write desired and measured joints per tick (CSV)"),
+    master: Optional[str] = typer.Option(None, "--master", help="ROS master URI (default ROS_MASTER_URI)"),
+) -> None:
+    """A ROS node standing in for a Fetch's arm and gripper controllers, backed by ardemo's MuJoCo Fetch."""
+    from .ros.client import connect_master
+    from .ros.simfetch import SimFetchOptions, run_sim_fetch
+
+    _check_task(task)
+    uri = connect_master(master)
+    console.print(f"sim-fetch on {uri}: {task if scene is None else scene}, time scale {time_scale:g}" + (f", trace {trace}" if trace else ""))
+    run_sim_fetch(SimFetchOptions(task=task, scene=None if scene is None else str(scene), time_scale=time_scale, trace=None if trace is None else str(trace)))
 
 # --- end of section ---
 
