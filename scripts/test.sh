@@ -16,6 +16,7 @@ source "$(dirname "$0")/_venv.sh" "$EXTRAS"
 bash scripts/install_browser.sh
 
 # system installs for the real Fetch (issue 9):
+bash scripts/install_ros.sh   # Debian ros_comm (rospy, actionlib, rosmaster, messages) + .pth into .venv
 
 # separate venvs for export readers (issue 10):
 

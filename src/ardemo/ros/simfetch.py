@@ -131,6 +131,7 @@ class SimFetch:
             f = open(options.trace, "w", newline="")
             w = csv.writer(f)
             w.writerow(["t", "wall"] + [f"desired_{n}" for n in L.JOINT_NAMES] + [f"measured_{n}" for n in L.JOINT_NAMES] + ["opening", "goal_active"])
+            f.flush()
             self._trace = (f, w)
 
     # -- scenes ---------------------------------------------------------------------------------
