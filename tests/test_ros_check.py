@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from dataclasses import replace
@@ -112,7 +113,7 @@ def test_check_json_has_the_table_numbers(base, tmp_path):
     ds.write_episode(base)
     out = tmp_path / "check.json"
     proc = subprocess.run([ARDEMO, "robot", "check", str(tmp_path / "ds"), "--speed", "0.4", "--json", str(out)],
-                          capture_output=True, text=True, timeout=120, env={"COLUMNS": "200", **__import__("os").environ})
+                          capture_output=True, text=True, timeout=120, env={**os.environ, "COLUMNS": "200"})
     assert proc.returncode == 0, proc.stderr
     d = json.loads(out.read_text())
     plan = plan_episode(base, options=CheckOptions(speed=0.4))
@@ -129,3 +130,18 @@ def test_bad_start_argument_is_one_sentence(base, tmp_path):
     ds.write_episode(base)
     proc = subprocess.run([ARDEMO, "robot", "check", str(tmp_path / "ds"), "--start", "1,2,x"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1 and proc.stderr.startswith("error:") and "Traceback" not in proc.stderr
+
+
+NO_ROS = "import sys; sys.modules.update(rospy=None, actionlib=None, genpy=None, genmsg=None); from ardemo.cli import main; main()"
+
+
+def test_without_ros_check_runs_and_robot_commands_say_what_to_install(base, tmp_path):
+    ds = Dataset.create(tmp_path / "ds")
+    ds.write_episode(base)
+    check = subprocess.run([sys.executable, "-c", NO_ROS, "robot", "check", str(tmp_path / "ds")], capture_output=True, text=True, timeout=120)
+    assert check.returncode == 0, check.stderr
+    for cmd in (["robot", "replay", str(tmp_path / "ds")], ["robot", "sim-fetch"]):
+        proc = subprocess.run([sys.executable, "-c", NO_ROS, *cmd], capture_output=True, text=True, timeout=120,
+                              env={**os.environ, "COLUMNS": "200"})
+        lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+        assert proc.returncode == 1 and len(lines) == 1 and "install_ros.sh" in lines[0] and "Traceback" not in proc.stderr, proc.stderr

@@ -8,7 +8,6 @@ The 20-per-task success statistics are ``bench/ros_replay_success.py`` (too slow
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import signal
@@ -25,6 +24,7 @@ import pytest
 
 from ardemo.dataset import Dataset
 from ardemo.ros import limits as L
+from ardemo.ros.figure import read_trace as trace_columns
 from ardemo.ros.local import LocalRos
 
 ARDEMO = str(Path(sys.executable).with_name("ardemo"))
@@ -60,11 +60,7 @@ def run(args: list[str], env: dict, timeout: float = 300) -> subprocess.Complete
 
 
 def read_trace(path: Path) -> dict[str, np.ndarray]:
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    head, body = rows[0], [r for r in rows[1:] if len(r) == len(rows[0])]
-    data = np.array(body, dtype=np.float64).reshape(-1, len(head))
-    return {name: data[:, i] for i, name in enumerate(head)}
+    return trace_columns(path)[0]
 
 
 def test_action_types_have_the_real_ros1_md5_sums():
@@ -158,7 +154,7 @@ def test_an_episode_offset_by_two_pi_is_unwrapped_and_replays(processed, ros, tm
     ep.joints[:, L.CONTINUOUS_MASK] += 2 * np.pi
     ds = Dataset.create(tmp_path / "offset")
     ds.write_episode(ep)
-    check = run([ARDEMO, "robot", "check", str(tmp_path / "offset"), "--json", str(tmp_path / "c.json")], ros.env)
+    check = run([ARDEMO, "robot", "check", str(tmp_path / "offset"), "--from-robot", "--json", str(tmp_path / "c.json")], ros.env)
     assert check.returncode == 0, check.stderr
     d = json.loads((tmp_path / "c.json").read_text())
     assert [j["turns_shifted"] for j in d["joints"] if j["continuous"]] == [-1, -1, -1]

@@ -9,10 +9,7 @@ from types import ModuleType
 
 from .errors import RosMissingError
 
-INSTALL_HINT = (
-    "ROS1 is not importable: run `bash scripts/install_ros.sh` (Debian: apt ros_comm + a .pth file in .venv) "
-    "or source a ROS Noetic setup.bash"
-)
+INSTALL_HINT = "ROS1 is not importable ({}): run `bash scripts/install_ros.sh` or source a ROS Noetic setup.bash."
 
 
 def require_ros() -> tuple[ModuleType, ModuleType]:
@@ -21,7 +18,7 @@ def require_ros() -> tuple[ModuleType, ModuleType]:
         import actionlib
         import rospy
     except ImportError as exc:  # ModuleNotFoundError, or a broken system install
-        raise RosMissingError(f"{INSTALL_HINT} ({exc}).") from None
+        raise RosMissingError(INSTALL_HINT.format(f"no {exc.name or 'rospy'}")) from None
     return rospy, actionlib
 
 
@@ -32,5 +29,5 @@ def require_genpy() -> tuple[ModuleType, ModuleType]:
         import genpy
         import genpy.dynamic  # noqa: F401
     except ImportError as exc:
-        raise RosMissingError(f"{INSTALL_HINT} ({exc}).") from None
+        raise RosMissingError(INSTALL_HINT.format(f"no {exc.name or 'genpy'}")) from None
     return genpy, genmsg

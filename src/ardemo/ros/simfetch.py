@@ -20,7 +20,8 @@ Simulator-only extras, under the node's namespace: ``/sim_fetch/load_scene`` (``
 the path of an episode file: place its block / goal / waypoints, put the arm at home, open the
 gripper) and ``/sim_fetch/task`` (``std_msgs/String``, JSON, 10 Hz: the task's own success verdict
 on what happened since the scene was loaded, :class:`~ardemo.sim.criteria.Tracker`).
-``trace`` writes one CSV row per tick: sim and wall time, desired and measured joints, opening.
+``trace`` writes one CSV row per tick: sim and wall time, desired and measured joints (rad, as
+simulated: roll joints not wrapped), gripper opening (m), whether an arm goal is active, scene id.
 """
 
 from __future__ import annotations
@@ -130,7 +131,7 @@ class SimFetch:
         if options.trace:
             f = open(options.trace, "w", newline="")
             w = csv.writer(f)
-            w.writerow(["t", "wall"] + [f"desired_{n}" for n in L.JOINT_NAMES] + [f"measured_{n}" for n in L.JOINT_NAMES] + ["opening", "goal_active"])
+            w.writerow(["t", "wall"] + [f"desired_{n}" for n in L.JOINT_NAMES] + [f"measured_{n}" for n in L.JOINT_NAMES] + ["opening", "goal_active", "scene"])
             f.flush()
             self._trace = (f, w)
 
@@ -290,7 +291,7 @@ class SimFetch:
                     self._publish_task()
                 if self._trace is not None:
                     self._trace[1].writerow([f"{self.now:.4f}", f"{_time.time():.4f}"] + [f"{v:.5f}" for v in self.arm.desired]
-                                            + [f"{v:.5f}" for v in q] + [f"{self._opening():.4f}", int(self.arm.active)])
+                                            + [f"{v:.5f}" for v in q] + [f"{self._opening():.4f}", int(self.arm.active), self.scene_id])
                     if k % 20 == 0:
                         self._trace[0].flush()
                 if self.opts.time_scale > 0:
