@@ -6,7 +6,7 @@ any moment is explained in :mod:`ardemo.dataset.writer` (journal + SWMR live vie
 rename) and :mod:`ardemo.dataset.store` (``recover()``, run by ``Dataset.open``).
 """
 
-from .catalog import CatalogRow
+from .catalog import UNREVIEWED, CatalogRow
 from .episode_file import read_episode, read_episode_header, write_episode_file
 from .schema import (
     DATASET_SCHEMA,
@@ -24,12 +24,13 @@ from .schema import (
     SCENE_SHAPES,
     SCHEMA,
     SOURCES,
+    VERDICTS,
     Episode,
     EpisodeMeta,
     new_episode_id,
     now_iso,
 )
-from .store import Dataset
+from .store import Dataset, Selection
 from .writer import EpisodeWriter, read_live_view
 
 __all__ = [
@@ -53,6 +54,9 @@ __all__ = [
     "SCENE_SHAPES",
     "SCHEMA",
     "SOURCES",
+    "Selection",
+    "UNREVIEWED",
+    "VERDICTS",
     "new_episode_id",
     "now_iso",
     "read_episode",

@@ -42,13 +42,21 @@ CREATE TABLE IF NOT EXISTS episodes (
     metrics TEXT NOT NULL DEFAULT '{}',
     recording INTEGER NOT NULL DEFAULT 0,
     file_size INTEGER,
-    file_mtime_ns INTEGER
+    file_mtime_ns INTEGER,
+    verdict TEXT,
+    verdict_reason TEXT NOT NULL DEFAULT ''
 );
 CREATE INDEX IF NOT EXISTS episodes_order ON episodes (created, id);
 CREATE INDEX IF NOT EXISTS episodes_task ON episodes (task, created, id);
 """
 
-_COLS = "id, task, source, operator, n_samples, duration_s, complete, parent, created, metrics, recording"
+_COLS = "id, task, source, operator, n_samples, duration_s, complete, parent, created, metrics, recording, verdict, verdict_reason"
+
+_ADDED_COLUMNS = {"verdict": "TEXT", "verdict_reason": "TEXT NOT NULL DEFAULT ''"}
+"""Columns added after the first catalogs were written: added in place when an old catalog opens."""
+
+UNREVIEWED = "unreviewed"
+"""``verdict`` filter value for episodes without a verdict."""
 
 
 @dataclass(frozen=True)
@@ -66,6 +74,9 @@ class CatalogRow:
     created: str
     metrics: dict[str, Any] = field(default_factory=dict)
     recording: bool = False
+    verdict: str | None = None
+    """``"accepted"``, ``"rejected"`` or None (unreviewed); mirrors the file's attribute."""
+    verdict_reason: str = ""
 
 
 @dataclass(frozen=True)
@@ -81,6 +92,7 @@ def _row(r: tuple[Any, ...]) -> CatalogRow:
     return CatalogRow(
         id=r[0], task=r[1], source=r[2], operator=r[3], n_samples=int(r[4]), duration_s=float(r[5]),
         complete=bool(r[6]), parent=r[7], created=r[8], metrics=json.loads(r[9]), recording=bool(r[10]),
+        verdict=r[11], verdict_reason=r[12] or "",
     )
 
 
@@ -119,6 +131,10 @@ class Catalog:
                 for stmt in _SCHEMA_SQL.split(";"):
                     if stmt.strip():
                         db.execute(stmt)
+                have = {r[1] for r in db.execute("PRAGMA table_info(episodes)").fetchall()}
+                for col, decl in _ADDED_COLUMNS.items():
+                    if col not in have:
+                        db.execute(f"ALTER TABLE episodes ADD COLUMN {col} {decl}")
         except sqlite3.DatabaseError:
             self.close()
             raise
@@ -156,27 +172,31 @@ class Catalog:
         """Insert the row of an episode that starts recording (complete=0, recording=1)."""
         self._write(
             """INSERT INTO episodes (id, task, source, operator, n_samples, duration_s, complete,
-                   parent, created, recording) VALUES (?, ?, ?, ?, 0, 0.0, 0, ?, ?, 1)
+                   parent, created, recording, verdict, verdict_reason)
+                   VALUES (?, ?, ?, ?, 0, 0.0, 0, ?, ?, 1, ?, ?)
                ON CONFLICT(id) DO UPDATE SET task=excluded.task, source=excluded.source,
                    operator=excluded.operator, n_samples=0, duration_s=0.0, complete=0,
                    parent=excluded.parent, created=excluded.created, recording=1,
-                   file_size=NULL, file_mtime_ns=NULL""",
-            (meta.id, meta.task, meta.source, meta.operator, meta.parent, meta.created),
+                   file_size=NULL, file_mtime_ns=NULL, verdict=excluded.verdict,
+                   verdict_reason=excluded.verdict_reason""",
+            (meta.id, meta.task, meta.source, meta.operator, meta.parent, meta.created, meta.verdict, meta.verdict_reason),
         )
 
     def put(self, meta: EpisodeMeta, n_samples: int, duration_s: float, size: int, mtime_ns: int) -> None:
         """Insert or update the row of a final episode file (metrics are kept)."""
         self._write(
             """INSERT INTO episodes (id, task, source, operator, n_samples, duration_s, complete,
-                   parent, created, recording, file_size, file_mtime_ns)
-               VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, 0, ?, ?)
+                   parent, created, recording, file_size, file_mtime_ns, verdict, verdict_reason)
+               VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, 0, ?, ?, ?, ?)
                ON CONFLICT(id) DO UPDATE SET task=excluded.task, source=excluded.source,
                    operator=excluded.operator, n_samples=excluded.n_samples,
                    duration_s=excluded.duration_s, complete=excluded.complete,
                    parent=excluded.parent, created=excluded.created, recording=0,
-                   file_size=excluded.file_size, file_mtime_ns=excluded.file_mtime_ns""",
+                   file_size=excluded.file_size, file_mtime_ns=excluded.file_mtime_ns,
+                   verdict=excluded.verdict, verdict_reason=excluded.verdict_reason""",
             (meta.id, meta.task, meta.source, meta.operator, int(n_samples), float(duration_s),
-             int(bool(meta.complete)), meta.parent, meta.created, int(size), int(mtime_ns)),
+             int(bool(meta.complete)), meta.parent, meta.created, int(size), int(mtime_ns),
+             meta.verdict, meta.verdict_reason),
         )
 
     def delete(self, episode_id: str) -> None:
@@ -216,8 +236,11 @@ class Catalog:
             sql += " WHERE " + " AND ".join(where)
         return [_row(r) for r in self._read(sql + " ORDER BY created, id", tuple(params))]
 
-    def ids(self, task: str | None = None, complete: bool | None = None) -> list[str]:
-        """Ids of finished episodes, ordered by created then id."""
+    def ids(self, task: str | None = None, complete: bool | None = None, verdict: str | None = None) -> list[str]:
+        """Ids of finished episodes, ordered by created then id.
+
+        ``verdict``: ``"accepted"``, ``"rejected"``, ``"unreviewed"`` or None (any).
+        """
         where = ["recording = 0"]
         params: list[Any] = []
         if task is not None:
@@ -226,8 +249,26 @@ class Catalog:
         if complete is not None:
             where.append("complete = ?")
             params.append(int(complete))
+        if verdict == UNREVIEWED:
+            where.append("verdict IS NULL")
+        elif verdict is not None:
+            where.append("verdict = ?")
+            params.append(verdict)
         sql = "SELECT id FROM episodes WHERE " + " AND ".join(where) + " ORDER BY created, id"
         return [r[0] for r in self._read(sql, tuple(params))]
+
+    def usage(self, task: str | None = None, source: str | None = None) -> list[tuple[str, bool, str | None]]:
+        """(id, complete, verdict) of every finished episode, ordered by created then id."""
+        where = ["recording = 0"]
+        params: list[Any] = []
+        if task is not None:
+            where.append("task = ?")
+            params.append(task)
+        if source is not None:
+            where.append("source = ?")
+            params.append(source)
+        sql = "SELECT id, complete, verdict FROM episodes WHERE " + " AND ".join(where) + " ORDER BY created, id"
+        return [(r[0], bool(r[1]), r[2]) for r in self._read(sql, tuple(params))]
 
     def get(self, episode_id: str) -> CatalogRow | None:
         """The row of ``episode_id`` (recording or not), or None."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,7 @@ from .schema import (
     SCENE_SHAPES,
     SCHEMA,
     SOURCES,
+    VERDICTS,
     Episode,
     EpisodeMeta,
 )
@@ -67,6 +69,13 @@ def meta_to_attrs(meta: EpisodeMeta) -> dict[str, Any]:
     }
     if meta.processing is not None:
         attrs["processing"] = json.dumps(meta.processing, default=_json_default)
+    if meta.verdict is not None:
+        attrs["verdict"] = meta.verdict
+        attrs["verdict_reason"] = meta.verdict_reason
+        attrs["verdict_by"] = meta.verdict_by
+        attrs["verdict_at"] = meta.verdict_at
+    if meta.generation is not None:
+        attrs["generation"] = json.dumps(meta.generation, default=_json_default)
     return attrs
 
 
@@ -86,6 +95,11 @@ def meta_to_json(meta: EpisodeMeta) -> dict[str, Any]:
         "complete": bool(meta.complete),
         "processing": json.loads(json.dumps(meta.processing, default=_json_default)),
         "parent": meta.parent,
+        "verdict": meta.verdict,
+        "verdict_reason": meta.verdict_reason,
+        "verdict_by": meta.verdict_by,
+        "verdict_at": meta.verdict_at,
+        "generation": json.loads(json.dumps(meta.generation, default=_json_default)),
     }
 
 
@@ -105,6 +119,12 @@ def meta_from_json(d: dict[str, Any]) -> EpisodeMeta:
         complete=bool(d["complete"]),
         processing=d["processing"],
         parent=d["parent"],
+        # journals written before verdicts existed have none of these keys
+        verdict=d.get("verdict"),
+        verdict_reason=d.get("verdict_reason", ""),
+        verdict_by=d.get("verdict_by", ""),
+        verdict_at=d.get("verdict_at", ""),
+        generation=d.get("generation"),
     )
 
 
@@ -135,8 +155,13 @@ def check_meta(meta: EpisodeMeta, where: str) -> None:
         raise DatasetError(
             f"{where}: episode {meta.id} has {len(meta.joint_names)} joint_names; /joints has {N_ARM_JOINTS} columns"
         )
+    if meta.verdict not in (None, *VERDICTS):
+        raise DatasetError(
+            f"{where}: episode {meta.id} has verdict {meta.verdict!r}; expected one of {', '.join(VERDICTS)} or none"
+        )
     try:
         json.dumps(meta.processing, default=_json_default)
+        json.dumps(meta.generation, default=_json_default)
         {str(k): float(v) for k, v in meta.fixed_joints.items()}
     except (TypeError, ValueError) as e:
         raise DatasetError(f"{where}: episode {meta.id} processing/fixed_joints are not JSON values ({e})") from None
@@ -256,6 +281,33 @@ def write_checked_episode_file(path: Path, ep: Episode) -> None:
     finally:
         if tmp.exists():
             tmp.unlink(missing_ok=True)
+    fsync_dir(path.parent)
+
+
+VERDICT_ATTRS = ("verdict", "verdict_reason", "verdict_by", "verdict_at")
+"""The root attributes of a review verdict (absent while unreviewed)."""
+
+
+def rewrite_root_attrs(path: Path, meta: EpisodeMeta, names: tuple[str, ...]) -> None:
+    """Set the root attributes ``names`` of the episode file ``path`` from ``meta`` (removing those
+    ``meta`` does not have), crash-safely: a copy is edited, fsynced and renamed over the file, so
+    a crash leaves the old or the new file whole. The datasets are copied byte for byte."""
+    attrs = meta_to_attrs(meta)
+    tmp = tmp_path_for(path)
+    try:
+        shutil.copyfile(path, tmp)
+        with h5py.File(tmp, "r+") as f:
+            for k in names:
+                if k in f.attrs:
+                    del f.attrs[k]
+                if k in attrs:
+                    f.attrs[k] = attrs[k]
+        fsync_path(tmp)
+        os.replace(tmp, path)
+    except OSError as e:
+        raise DatasetError(f"could not rewrite the attributes of {path}: {e.strerror or e}") from None
+    finally:
+        tmp.unlink(missing_ok=True)
     fsync_dir(path.parent)
 
 
@@ -384,6 +436,10 @@ def _read_meta(f: h5py.File, path: Path) -> EpisodeMeta:
     if not isinstance(fixed, dict):
         raise DatasetError(f"{path}: attribute 'fixed_joints' is not a JSON object")
     processing = _attr_json(f, path, "processing") if "processing" in f.attrs else None
+    generation = _attr_json(f, path, "generation") if "generation" in f.attrs else None
+    verdict = _attr_str(f, path, "verdict", "") or None
+    if verdict not in (None, *VERDICTS):
+        raise DatasetError(f"{path}: attribute 'verdict' is {verdict!r}; expected one of {', '.join(VERDICTS)}")
     return EpisodeMeta(
         id=_attr_str(f, path, "id"),
         task=_attr_str(f, path, "task"),
@@ -398,6 +454,11 @@ def _read_meta(f: h5py.File, path: Path) -> EpisodeMeta:
         complete=bool(f.attrs["complete"]),
         processing=processing,
         parent=_attr_str(f, path, "parent", "") or None,
+        verdict=verdict,
+        verdict_reason=_attr_str(f, path, "verdict_reason", "") if verdict else "",
+        verdict_by=_attr_str(f, path, "verdict_by", "") if verdict else "",
+        verdict_at=_attr_str(f, path, "verdict_at", "") if verdict else "",
+        generation=generation,
     )
 
 

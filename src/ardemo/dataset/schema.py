@@ -17,7 +17,9 @@ from numpy.typing import NDArray
 
 SCHEMA = "ardemo.episode/1"
 DATASET_SCHEMA = "ardemo.dataset/1"
-SOURCES = ("synthetic", "webxr", "ros-tcp", "import")
+SOURCES = ("synthetic", "webxr", "ros-tcp", "import", "generated", "policy")
+VERDICTS = ("accepted", "rejected")
+"""Review verdicts; an episode without one is unreviewed."""
 
 # /key_kind values
 KEY_TURN_DENSE = 1
@@ -87,6 +89,14 @@ class EpisodeMeta:
     complete: bool = True
     processing: dict[str, Any] | None = None
     parent: str | None = None
+    verdict: str | None = None
+    """Review verdict: ``"accepted"``, ``"rejected"`` or None (unreviewed). The file is the truth."""
+    verdict_reason: str = ""
+    verdict_by: str = ""
+    verdict_at: str = ""
+    """ISO 8601 time of the verdict ("" when unreviewed)."""
+    generation: dict[str, Any] | None = None
+    """Generated episodes: method, parameters and validation results (JSON attribute)."""
 
 
 @dataclass

@@ -23,14 +23,17 @@ import json
 import os
 import sqlite3
 import time as _time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ardemo.errors import DatasetError
 
-from .catalog import Catalog, CatalogRow
+from .catalog import UNREVIEWED, Catalog, CatalogRow
 from .episode_file import (
     TMP_SUFFIX,
+    VERDICT_ATTRS,
+    rewrite_root_attrs,
     check_episode,
     check_meta,
     check_scene,
@@ -41,7 +44,7 @@ from .episode_file import (
     write_checked_episode_file,
 )
 from .journal import read_journal
-from .schema import DATASET_SCHEMA, Episode, EpisodeMeta
+from .schema import DATASET_SCHEMA, VERDICTS, Episode, EpisodeMeta, now_iso
 from .writer import (
     INIT_SUFFIX,
     JOURNAL_SUFFIX,
@@ -60,6 +63,34 @@ CATALOG_FILE = "catalog.sqlite"
 EPISODES_DIR = "episodes"
 QUARANTINE_DIR = "quarantine"
 _STALE_INIT_S = 60.0
+
+
+
+@dataclass(frozen=True)
+class Selection:
+    """The episodes a command uses (``ids``, in catalog order) and how many it left out, and why.
+
+    Rejected takes are never used; unreviewed ones are used unless the caller asked for accepted
+    ones only; incomplete takes (a crash or a disconnect ended them) are never used.
+    """
+
+    ids: list[str] = field(default_factory=list)
+    skipped_rejected: int = 0
+    skipped_unreviewed: int = 0
+    skipped_incomplete: int = 0
+
+    def summary(self) -> str:
+        """``"skipped 2 rejected, 3 unreviewed, 1 incomplete"``, or ``""`` when nothing was skipped."""
+        parts = [
+            f"{n} {what}"
+            for n, what in (
+                (self.skipped_rejected, "rejected"),
+                (self.skipped_unreviewed, "unreviewed"),
+                (self.skipped_incomplete, "incomplete"),
+            )
+            if n
+        ]
+        return "skipped " + ", ".join(parts) if parts else ""
 
 
 class Dataset:
@@ -202,6 +233,32 @@ class Dataset:
         self._check_usable()
         self._catalog.merge_metrics(episode_id, metrics)
 
+    def set_verdict(self, episode_id: str, verdict: str | None, reason: str = "", by: str = "") -> EpisodeMeta:
+        """Accept (``"accepted"``), reject (``"rejected"``, with a reason) or clear (None) a take.
+
+        The verdict is written into the episode file's root attributes (the file is the truth, so a
+        catalog rebuild keeps it), then into the catalog. The file is never edited in place: a copy
+        is edited, fsynced and renamed over it, so a crash leaves the old or the new file whole.
+        No sample is changed or deleted. Returns the episode's new metadata.
+        """
+        self._check_usable()
+        if verdict is not None and verdict not in VERDICTS:
+            raise DatasetError(f"verdict must be one of {', '.join(VERDICTS)} (or none to clear it), not {verdict!r}")
+        fp = self.episode_path(episode_id) if is_safe_id(str(episode_id)) else None
+        if fp is None or not fp.exists():
+            if fp is not None and journal_path(self.episodes_dir, episode_id).exists():
+                raise DatasetError(f"episode {episode_id} in {self.path} is still being recorded; judge it once it ends")
+            raise DatasetError(f"unknown episode id {episode_id!r} in {self.path}")
+        meta, n, duration = read_episode_header(fp)
+        meta.verdict = verdict
+        meta.verdict_reason = str(reason) if verdict is not None else ""
+        meta.verdict_by = str(by) if verdict is not None else ""
+        meta.verdict_at = now_iso() if verdict is not None else ""
+        rewrite_root_attrs(fp, meta, VERDICT_ATTRS)
+        st = fp.stat()
+        self._catalog.put(meta, n, duration, st.st_size, st.st_mtime_ns)
+        return meta
+
     # ------------------------------------------------------------------ reading
 
     def load(self, episode_id: str) -> Episode:
@@ -217,10 +274,31 @@ class Dataset:
             raise DatasetError(f"{fp} holds episode {ep.id!r}, not {episode_id!r}")
         return ep
 
-    def ids(self, task: str | None = None, complete: bool | None = None) -> list[str]:
-        """Ids of finished episodes, ordered by created then id."""
+    def ids(self, task: str | None = None, complete: bool | None = None, verdict: str | None = None) -> list[str]:
+        """Ids of finished episodes, ordered by created then id.
+
+        ``verdict``: ``"accepted"``, ``"rejected"``, ``"unreviewed"`` or None (any).
+        """
         self._check_usable()
-        return self._catalog.ids(task=task, complete=complete)
+        if verdict is not None and verdict not in (*VERDICTS, UNREVIEWED):
+            raise DatasetError(f"verdict must be one of {', '.join((*VERDICTS, UNREVIEWED))}, not {verdict!r}")
+        return self._catalog.ids(task=task, complete=complete, verdict=verdict)
+
+    def select(self, task: str | None = None, *, accepted_only: bool = False, source: str | None = None) -> Selection:
+        """The episodes that processing, export, training and generation use (see :class:`Selection`)."""
+        self._check_usable()
+        ids: list[str] = []
+        rejected = unreviewed = incomplete = 0
+        for eid, complete, verdict in self._catalog.usage(task=task, source=source):
+            if verdict == "rejected":
+                rejected += 1
+            elif not complete:
+                incomplete += 1
+            elif verdict is None and accepted_only:
+                unreviewed += 1
+            else:
+                ids.append(eid)
+        return Selection(ids, rejected, unreviewed, incomplete)
 
     def catalog(self, task: str | None = None, *, recording: bool | None = False) -> list[CatalogRow]:
         """Catalog rows ordered by created then id; ``recording=None`` includes live episodes."""
