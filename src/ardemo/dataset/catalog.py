@@ -218,57 +218,42 @@ class Catalog:
 
     # ------------------------------------------------------------------ reads
 
-    def rows(self, task: str | None = None, complete: bool | None = None, recording: bool | None = False) -> list[CatalogRow]:
-        """Rows ordered by created then id; by default only finished (not recording) episodes."""
+    @staticmethod
+    def _where(**filters: Any) -> tuple[str, tuple[Any, ...]]:
+        """A WHERE clause (or "") and its parameters for the given column filters (None = any).
+
+        ``verdict="unreviewed"`` matches rows without a verdict; booleans compare as 0/1.
+        """
         where: list[str] = []
         params: list[Any] = []
-        if task is not None:
-            where.append("task = ?")
-            params.append(task)
-        if complete is not None:
-            where.append("complete = ?")
-            params.append(int(complete))
-        if recording is not None:
-            where.append("recording = ?")
-            params.append(int(recording))
-        sql = f"SELECT {_COLS} FROM episodes"
-        if where:
-            sql += " WHERE " + " AND ".join(where)
-        return [_row(r) for r in self._read(sql + " ORDER BY created, id", tuple(params))]
+        for col, value in filters.items():
+            if value is None:
+                continue
+            if col == "verdict" and value == UNREVIEWED:
+                where.append("verdict IS NULL")
+                continue
+            where.append(f"{col} = ?")
+            params.append(int(value) if isinstance(value, bool) else value)
+        return (" WHERE " + " AND ".join(where) if where else ""), tuple(params)
+
+    def rows(self, task: str | None = None, complete: bool | None = None, recording: bool | None = False) -> list[CatalogRow]:
+        """Rows ordered by created then id; by default only finished (not recording) episodes."""
+        where, params = self._where(task=task, complete=complete, recording=recording)
+        return [_row(r) for r in self._read(f"SELECT {_COLS} FROM episodes{where} ORDER BY created, id", params)]
 
     def ids(self, task: str | None = None, complete: bool | None = None, verdict: str | None = None) -> list[str]:
         """Ids of finished episodes, ordered by created then id.
 
         ``verdict``: ``"accepted"``, ``"rejected"``, ``"unreviewed"`` or None (any).
         """
-        where = ["recording = 0"]
-        params: list[Any] = []
-        if task is not None:
-            where.append("task = ?")
-            params.append(task)
-        if complete is not None:
-            where.append("complete = ?")
-            params.append(int(complete))
-        if verdict == UNREVIEWED:
-            where.append("verdict IS NULL")
-        elif verdict is not None:
-            where.append("verdict = ?")
-            params.append(verdict)
-        sql = "SELECT id FROM episodes WHERE " + " AND ".join(where) + " ORDER BY created, id"
-        return [r[0] for r in self._read(sql, tuple(params))]
+        where, params = self._where(recording=False, task=task, complete=complete, verdict=verdict)
+        return [r[0] for r in self._read(f"SELECT id FROM episodes{where} ORDER BY created, id", params)]
 
     def usage(self, task: str | None = None, source: str | None = None) -> list[tuple[str, bool, str | None]]:
         """(id, complete, verdict) of every finished episode, ordered by created then id."""
-        where = ["recording = 0"]
-        params: list[Any] = []
-        if task is not None:
-            where.append("task = ?")
-            params.append(task)
-        if source is not None:
-            where.append("source = ?")
-            params.append(source)
-        sql = "SELECT id, complete, verdict FROM episodes WHERE " + " AND ".join(where) + " ORDER BY created, id"
-        return [(r[0], bool(r[1]), r[2]) for r in self._read(sql, tuple(params))]
+        where, params = self._where(recording=False, task=task, source=source)
+        sql = f"SELECT id, complete, verdict FROM episodes{where} ORDER BY created, id"
+        return [(r[0], bool(r[1]), r[2]) for r in self._read(sql, params)]
 
     def get(self, episode_id: str) -> CatalogRow | None:
         """The row of ``episode_id`` (recording or not), or None."""
