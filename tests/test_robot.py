@@ -53,14 +53,61 @@ def test_fk_ik_round_trip_from_random_reachable_configurations(ik):
     assert worst_pos <= 1e-3 and worst_rot <= 1.0
 
 
+def _closest_reach(kin, target) -> float:
+    """Independent reference: the nearest the grip point gets to ``target`` with the arm straight
+    (elbow and wrist flex 0), from a grid over shoulder pan and lift refined twice."""
+    target = np.asarray(target, dtype=np.float64)
+    pan, lift, span = 0.0, 0.0, (1.6, 1.2)
+    for _ in range(3):
+        best = (np.inf, pan, lift)
+        for a in np.linspace(pan - span[0], pan + span[0], 41):
+            for b in np.linspace(lift - span[1], lift + span[1], 41):
+                q = np.zeros(7)
+                q[0], q[1] = np.clip(a, kin.lower[0], kin.upper[0]), np.clip(b, kin.lower[1], kin.upper[1])
+                d = float(np.linalg.norm(kin.fk(q).pos - target))
+                best = min(best, (d, q[0], q[1]))
+        _, pan, lift = best
+        span = (span[0] / 15, span[1] / 15)
+    return best[0]
+
+
 def test_unreachable_target_gives_closest_feasible_pose_not_nan(ik):
-    res = ik.solve([1.8, 0.0, 0.6], TOP_DOWN_QUAT)
+    target = np.array([1.8, 0.0, 0.6])
+    res = ik.solve(target, TOP_DOWN_QUAT)
     assert not res.converged
     assert np.all(np.isfinite(res.joints))
     assert np.all(res.joints >= ik.kin.lower - 1e-9) and np.all(res.joints <= ik.kin.upper + 1e-9)
-    reach = np.linalg.norm(ik.kin.fk(res.joints).pos - [1.8, 0.0, 0.6])
+    reach = np.linalg.norm(ik.kin.fk(res.joints).pos - target)
     assert res.pos_error == pytest.approx(reach, abs=1e-9)
-    assert 0.5 < res.pos_error < 1.5  # stretched towards the target, not left at home
+    # the straight arm pointing at the target (home is 1.15 m away, so this window excludes it)
+    closest = _closest_reach(ik.kin, target)
+    assert abs(closest - 0.6624) < 2e-3
+    assert abs(res.pos_error - closest) < 0.01
+    elbow, wrist = ARM_JOINTS.index("elbow_flex_joint"), ARM_JOINTS.index("wrist_flex_joint")
+    assert abs(res.joints[elbow]) < 0.05 and abs(res.joints[wrist]) < 0.05
+    # no configuration of 20,000 random ones gets closer
+    rng = np.random.default_rng(3)
+    lo, hi = np.where(np.isfinite(ik.kin.lower), ik.kin.lower, -np.pi), np.where(np.isfinite(ik.kin.upper), ik.kin.upper, np.pi)
+    pos, _ = ik.kin.fk_many(rng.uniform(lo, hi, size=(20000, 7)))
+    assert float(np.min(np.linalg.norm(pos - target, axis=1))) > res.pos_error - 1e-4
+    # deterministic: the same answer for a target 1e-12 m away, also position-only
+    other = ik.solve(target + [1e-12, 0.0, 0.0], TOP_DOWN_QUAT)
+    assert np.max(np.abs(other.joints - res.joints)) < 1e-6 and abs(other.pos_error - res.pos_error) < 1e-9
+    assert abs(ik.solve(target).pos_error - closest) < 0.01
+
+
+def test_solve_keeps_its_best_iterate_near_the_stretched_singular_pose(ik):
+    # targets just beyond and just within full extension: the answer never gets worse than the
+    # seed and moves continuously with the target (no swings between 0.9 and 2.2 m)
+    closest = _closest_reach(ik.kin, [1.8, 0.0, 0.6])
+    errs = []
+    for x in np.linspace(1.8 - closest - 0.05, 1.8 - closest + 0.05, 11):
+        r = ik.solve([x, 0.0, 0.6])
+        errs.append(r.pos_error)
+        assert r.pos_error <= np.linalg.norm(ik.kin.fk(HOME_JOINTS).pos - [x, 0.0, 0.6]) + 1e-12
+    errs = np.array(errs)
+    assert np.all(errs[:5] < 1e-3)  # within reach: met
+    assert np.all(np.abs(np.diff(errs[6:])) < 0.011)  # beyond: grows with the distance, no swings
 
 
 def test_track_is_continuous_and_accurate_on_a_smooth_stream():
@@ -99,7 +146,7 @@ def test_bad_targets_are_refused(ik):
         ik.solve([0.6, 0, 0.5], [np.inf, 0, 0, 0])
 
 
-def test_continuous_joints_do_not_wind_up_on_unreachable_targets_when_bounded():
+def test_continuous_joints_do_not_wind_up_on_unreachable_targets():
     # upperarm/forearm/wrist roll have no limits; out-of-reach (and too-close) targets used to
     # let them wind up without bound (wrist roll at -25 rad). Solved from scratch or streamed,
     # held or turning, they now stay within one turn of home, and the stream recovers.
@@ -108,7 +155,7 @@ def test_continuous_joints_do_not_wind_up_on_unreachable_targets_when_bounded():
     roll = [ARM_JOINTS.index(n) for n in ("upperarm_roll_joint", "forearm_roll_joint", "wrist_roll_joint")]
     bound = 2 * np.pi + 1e-6
     unreachable = ([1.8, 0.0, 0.6], [1.5, 0.5, 1.2], [0.1, 0.0, 0.3])
-    ik = FetchIK(bound_continuous=True, damp_unmet=True)
+    ik = FetchIK()
     for p in unreachable:
         res = ik.solve(p, TOP_DOWN_QUAT)
         assert not res.converged and np.all(np.isfinite(res.joints))
@@ -126,12 +173,19 @@ def test_continuous_joints_do_not_wind_up_on_unreachable_targets_when_bounded():
     for _ in range(300):  # back in reach: converges again
         r = ik.track([0.6, 0.1, 0.5], TOP_DOWN_QUAT, dt=1 / 60)
     assert r.converged
-    # a warm start already beyond that range (a caller's joints) is followed from where it is,
-    # not dragged back towards home
+    # a warm start already beyond that range (a caller's joints) is never wound further nor
+    # pulled back with a jump; held at its bound by a target that needs more turn, the arm
+    # unwinds a turn at the velocity limit and meets the target within the range
     wound = HOME_JOINTS.copy()
     wound[6] += 3 * np.pi
     pose = FetchKinematics().fk(wound)
     ik.reset(wound)
-    for _ in range(30):
+    prev, unwound = wound.copy(), None
+    for i in range(300):
         r = ik.track(pose.pos + [0.0, 0.01, 0.0], pose.quat, dt=1 / 60)
-    assert r.converged and abs(r.joints[6] - wound[6]) < 0.2
+        assert np.all(np.abs(r.joints - prev) <= vmax / 60 + 1e-9) and r.joints[6] <= wound[6] + 1e-9
+        prev = r.joints
+        if unwound is None and r.converged:
+            unwound = i / 60
+    assert r.converged and abs(r.joints[6] - HOME_JOINTS[6]) <= bound
+    assert unwound is not None and unwound < 2 * np.pi / vmax[6] + 0.5

@@ -19,3 +19,8 @@ class TaskError(ArdemoError):
 
 class ProtocolError(ArdemoError):
     """A live-capture message broke the session protocol."""
+
+
+class IKTargetError(ArdemoError, ValueError):
+    """An IK target that is not a pose (NaN, infinite, a zero quaternion). A ``ValueError`` too,
+    so that callers written against the earlier bare ``ValueError`` keep working."""

@@ -1,56 +1,58 @@
-"""Inverse kinematics of the Fetch arm with mink (QP differential IK on the real MuJoCo model).
+"""Inverse kinematics of the Fetch arm: box-constrained damped least squares on the real MuJoCo model.
 
-Tasks: a frame task on the grip site (position and orientation in the robot base frame) and a
-low-weight posture task towards a comfortable configuration (it resolves the arm's redundancy
-and keeps solutions continuous). Limits: joint position limits and, for streams, the real Fetch
-joint velocity limits. Only the seven arm joints move; torso and head are fixed in the model.
+The problem, for arm joints q (rad, ``ARM_JOINTS`` order) and a target pose (p*, R*) of the grip site
+in the robot base frame:
 
-Two entry points:
-    * :meth:`FetchIK.solve` iterates from a seed to convergence (one pose, no velocity limit).
-    * :meth:`FetchIK.track` warm-starts from the previous solution and honours the velocity limits
-      over the frame interval, so a 60-90 Hz hand stream gives continuous joints.
-Unreachable targets return the closest feasible configuration found, flagged not converged;
-results never contain NaN.
+    minimise  f_w(q) = |p(q) - p*|^2 + w^2 |log(R(q) R*^T)|^2 + c^2 |q - HOME_JOINTS|^2
+    subject to  lower <= q <= upper
 
-Targets that cannot be met. ``upperarm_roll``, ``forearm_roll`` and ``wrist_roll`` are continuous
-joints (no position limit on the real Fetch). With an out-of-reach target the undamped QP steps
-(a full Gauss-Newton step towards a target a metre away) threw the arm about from one iteration
-to the next, and the continuous joints, which nothing bounded, wound up without limit (wrist roll
-was seen at -25 rad, upperarm roll at -35 rad); a replay of such joints spins the real arm
-through every one of those turns. Two measures:
+with the position error in metres, the orientation error as a rotation vector (rad, base frame),
+``w`` the orientation weight (m/rad) and ``c`` (``posture_cost``) a small pull towards home that
+resolves the arm's redundancy (it keeps solutions continuous and the roll joints unwound).
 
-Both measures are **off by default** (``bound_continuous=False``, ``damp_unmet=False``): the bound
-can trap the arm -- a joint parked at the bound after an out-of-reach stretch cannot turn on
-towards a target that needs it, and the browser end-to-end test's path (a high target at
-z = 0.82 m after the emulated hand's start) stayed 2 cm off. Unwinding across the bound needs a
-global choice the local QP cannot make; until that exists, winding on long out-of-reach stretches
-is the known limitation, and the measures are there for callers who prefer it.
+The iteration is Levenberg-Marquardt: each step solves the damped Gauss-Newton model
+``(J^T J + lambda I) dq = -J^T r`` under the box (joint limits, the continuous-joint bound, a
+per-step trust box and, in streams, the velocity limits) as a small QP (DAQP, or qpsolvers for
+another ``solver``; an unconstrained step that fits the box needs no QP). A step is accepted only
+if it lowers ``f_w`` (then lambda falls), otherwise it is rejected and lambda rises; the loop
+stops at convergence, on stagnation (lambda beyond ``LAMBDA_MAX`` or accepted steps that no
+longer lower ``f_w``) or after its iteration budget. So the answer is always the best iterate, the
+answer moves smoothly with the target (a 1e-12 m change of the target does not change it
+materially), and results never contain NaN. The Jacobians are MuJoCo's (``mj_jacSite``); the
+rotation error's Jacobian includes the inverse left Jacobian of SO(3), so the model is exact to
+first order even for large orientation errors.
 
-* With ``bound_continuous=True`` each continuous joint is kept within ``CONTINUOUS_RANGE`` (2 pi) of ``HOME_JOINTS`` by a QP
-  bound of the same form as the position limits. Why 2 pi: within one full turn either way of
-  home every orientation is reachable turning either way round, so no reachable pose is lost, and
-  a hand that keeps turning still has a whole turn of travel. When a caller's seed or warm start
-  is already outside, the bound is widened to it for that call: the joint is kept from winding
-  further, never pulled back with a jump. Result joints are not clipped to it (they are within
-  it, or where the caller started).
-* Optionally (``damp_unmet=True``; off by default because it also slows legitimate catch-ups near
-  the edge of the workspace: a browser test's high target, z = 0.82 m, was still 2 cm off after a
-  2 s dwell with it on), in a stream (:meth:`FetchIK.track`), while the frame task cannot be met -- a position residual
-  above ``UNMET_POS_ERROR`` that the last step did not halve (a reachable target converges much
-  faster) -- the frame task's Levenberg-Marquardt damping is raised to ``UNMET_LM_DAMPING``,
-  which turns the jumps into a steady move towards the closest pose (on random out-of-reach
-  targets held for 5 s: median residual 0.46 m instead of 0.61 m, worst 1.5 m instead of 2.7 m).
-  It drops back to the normal damping once the residual is within ``UNMET_POS_ERROR``; the state
-  carries from one frame to the next. :meth:`FetchIK.solve` keeps the normal damping, so that
-  every target it converged on converges as before (task reachability checks and planned
-  durations depend on those answers).
+Targets that cannot be met. When the position cannot be reached the position comes first: the
+answer is the closest feasible grip position (for ``[1.8, 0, 0.6]`` the straight arm pointing at
+it, 0.77 m short), the orientation as good as it can be there. :meth:`FetchIK.solve` does this in
+a second phase with the orientation weight ``PRIORITY_WEIGHT`` when no seed converged, comparing
+answers by position error first (ties within 10 um by orientation error, ties within 1e-4 rad
+by the distance from home, then by seed order, so the choice cannot flip on a rounding difference). :meth:`FetchIK.track` sets the weight per
+frame from the frame's starting position error ``e``: ``orientation_cost`` while ``e`` is within
+``PRIORITY_FROM`` and ``orientation_cost * PRIORITY_FROM / e`` (at least ``PRIORITY_WEIGHT``)
+beyond, so a stretched arm points at the hand and catching up moves the grip point first.
 
-Cost. Each iteration is one QP (mink's tasks and limits; the QP is assembled here and handed to
-DAQP directly when the model is the plain fixed-base arm, which skips mink/qpsolvers' generic
-problem building and checking; any other set-up goes through ``mink.solve_ik``). Errors are read
-from the kinematics the QP already computed (the ``mink.Configuration``'s data) rather than a
-second forward kinematics, an iteration loop stops before its first step when the start already
-meets the target, and the pose of each answer is kept for :meth:`FetchIK.achieved_pose`.
+Continuous joints. ``upperarm_roll``, ``forearm_roll`` and ``wrist_roll`` have no position limit
+on the real Fetch; unbounded, they wound up on out-of-reach stretches (32.9 rad was seen), and a
+replay of such joints spins the real arm through every turn. Each is kept within
+``CONTINUOUS_RANGE`` (2 pi) of ``HOME_JOINTS`` by the box: within one turn either way of home
+every orientation is reachable turning either way round, so no reachable pose is lost. A seed or
+warm start already outside is followed from where it is (the bound is widened to it: the joint
+is never pulled back with a jump, and never winds further).
+
+A bound must not trap a stream: when the local answer is held at a roll bound and misses the
+target, :meth:`FetchIK.track` chooses globally: it re-seeds at the answer with each trapped roll
+joint moved by 2 pi inwards (the same physical pose) and, failing that, solves from restarts; of
+the solutions that meet the target it takes the one nearest in joint space (the least travel time
+at the velocity limits). The arm then moves there in joint space at its velocity limits (the
+wrist unwinds a turn, as a real arm would have to), the destination following the target frame
+by frame, and tracks normally from there. While the target cannot be met at all, the search is
+retried at most every ``GLOBAL_RETRY_S`` seconds.
+
+Streams (:meth:`FetchIK.track`) warm-start from the previous answer and keep every joint within
+its velocity limit over the frame interval (capped at ``MAX_STEP_DT``, so that no joint moves more
+than about 2.3 rad between two samples even across a long tracking gap): recorded ``/joints`` are
+continuous (no step above pi) and stay within the bound.
 """
 
 from __future__ import annotations
@@ -59,18 +61,18 @@ import math
 from ctypes import c_int
 from dataclasses import dataclass
 
-import mink
 import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..transforms import mat_to_quat, quat_angle, quat_normalize
+from ..errors import IKTargetError
+from ..transforms import quat_normalize
 from .fetch import ARM_JOINTS, GRIP_SITE, HOME_JOINTS, VELOCITY_LIMITS, FetchModelOptions, mjcf_joint
 from .kinematics import FetchKinematics, Pose
 
 try:  # DAQP is mink's default QP solver and a dependency of mink (qpsolvers[daqp])
     import daqp as _daqp
-except ImportError:  # pragma: no cover - without it every step goes through mink.solve_ik
+except ImportError:  # pragma: no cover - without it every constrained step goes through qpsolvers
     _daqp = None
 
 POS_TOL = 1e-3
@@ -78,18 +80,28 @@ POS_TOL = 1e-3
 ROT_TOL = np.deg2rad(1.0)
 """Orientation tolerance (rad) for a converged solution."""
 CONTINUOUS_RANGE = 2.0 * np.pi
-"""rad: with ``bound_continuous=True`` each continuous joint (no position limit on the real Fetch)
-is kept within this of ``HOME_JOINTS`` (see the module notes)."""
-_UNBOUNDED = 1e6
-"""rad: the QP box of the continuous joints when they are not bounded (effectively none)."""
-UNMET_POS_ERROR = 0.01
-"""m: a position residual above this that a step does not halve means the frame task cannot be
-met (see the module notes)."""
-UNMET_LM_DAMPING = 0.3
-"""The frame task's Levenberg-Marquardt damping while it cannot be met."""
-LM_DAMPING = 1e-3
-"""The frame task's Levenberg-Marquardt damping otherwise."""
-_LIMIT_GAIN = 0.95  # mink.ConfigurationLimit's default: approach a bound by 95 % of the gap per step
+"""rad: each continuous joint is kept within this of ``HOME_JOINTS`` (see the module notes)."""
+CONTINUOUS_JOINTS = ("upperarm_roll_joint", "forearm_roll_joint", "wrist_roll_joint")
+"""The Fetch arm's continuous (roll) joints."""
+PRIORITY_WEIGHT = 0.01
+"""m/rad: the orientation weight while the position cannot be met (position first)."""
+PRIORITY_FROM = 0.01
+"""m: in streams, a starting position error beyond this lowers the orientation weight."""
+MAX_STEP_DT = 1.0
+"""s: the longest frame interval the velocity limits are applied over (see the module notes)."""
+GLOBAL_RETRY_S = 0.25
+"""s: after a global search found no solution, a stream retries it at most this often."""
+LAMBDA0 = 1e-4
+"""Initial Levenberg-Marquardt damping (units of J^T J: m^2/rad^2)."""
+LAMBDA_MIN = 1e-9
+LAMBDA_MAX = 1e4
+"""The damping at which a stalled iteration stops (a step would be below ~1e-4 of a gradient step)."""
+STEP_BOX = 0.6
+"""rad: the largest change of one joint in one iteration (a trust box)."""
+_TIE_POS = 1e-5  # m: position errors closer than this are a tie (then the orientation decides)
+_TIE_ROT = 1e-4  # rad: orientation errors closer than this are a tie (then the nearer home)
+_STALL = 1e-7  # relative decrease of f over _STALL_WINDOW trials below which an iteration has stalled
+_STALL_WINDOW = 8
 
 
 @dataclass(frozen=True)
@@ -102,8 +114,8 @@ class IKResult:
         rot_error: angle (rad) between the target orientation and FK(joints) (0 if position-only).
         converged: both errors within tolerance (``POS_TOL``, ``ROT_TOL``).
         at_limit: some joint is within 0.02 rad of a position limit.
-        velocity_limited: a stream step was cut to the joint velocity limits.
-        iterations: QP iterations used.
+        velocity_limited: a stream step was held at the joint velocity limits.
+        iterations: iterations (trial steps) used.
     """
 
     joints: NDArray[np.float64]
@@ -115,18 +127,55 @@ class IKResult:
     iterations: int
 
 
+@dataclass
+class _Eval:
+    """The kinematics of one iterate: errors, residual pieces and the objective f_w."""
+
+    q: NDArray[np.float64]
+    pe: float
+    re: float
+    dp: NDArray[np.float64]  # p(q) - p*, base frame (m)
+    phi: NDArray[np.float64] | None  # log(R(q) R*^T), base frame (rad); None = position only
+    f: float
+    pos: NDArray[np.float64]
+    quat: NDArray[np.float64]
+
+    @property
+    def done(self) -> bool:
+        """Close enough that iterating on is pointless (a quarter of the tolerances)."""
+        return self.pe <= 0.25 * POS_TOL and self.re <= 0.25 * ROT_TOL
+
+
+def _skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    x, y, z = v.tolist()
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def _so3_left_jacobian_inverse(phi: NDArray[np.float64]) -> NDArray[np.float64]:
+    """J_l^-1(phi): d log(exp(w) exp(phi)) / dw at w = 0 (identity where it is singular, at pi)."""
+    th = math.sqrt(float(phi @ phi))
+    if th > 3.0:  # near pi the log itself jumps; the plain angular Jacobian is the better model
+        return np.eye(3)
+    P = _skew(phi)
+    if th < 1e-6:
+        return np.eye(3) - 0.5 * P
+    k = 1.0 / (th * th) - (1.0 + math.cos(th)) / (2.0 * th * math.sin(th))
+    return np.eye(3) - 0.5 * P + k * (P @ P)
+
+
 class FetchIK:
-    """mink-based IK for the grip site of the fixed-base Fetch arm.
+    """IK for the grip site of the fixed-base Fetch arm (see the module notes).
+
+    One instance owns one ``MjModel``/``MjData`` pair and the stream state; it is not thread-safe.
 
     Args:
-        orientation_cost: weight of the orientation part of the frame task (0 = position only).
-        posture_cost: weight of the posture regulariser towards ``HOME_JOINTS``.
-        max_iterations: iterations for :meth:`solve` (per seed).
-        restarts: extra seeds :meth:`solve` tries when the first does not converge.
+        orientation_cost: orientation weight w (m/rad) while the pose can be met (0 = position only).
+        posture_cost: weight c of the posture regulariser towards ``HOME_JOINTS``.
+        max_iterations: iterations for :meth:`solve` (per seed and phase).
         stream_iterations: at most this many iterations per :meth:`track` call.
-        damp_unmet: raise the frame task's damping in streams while it cannot be met (see above).
-        bound_continuous: keep the continuous joints within ``CONTINUOUS_RANGE`` of home (see above).
-        solver: qpsolvers backend (``daqp`` ships with mink).
+        restarts: extra seeds :meth:`solve` tries when the first does not converge.
+        solver: QP backend for constrained steps (``daqp`` directly; another name via qpsolvers).
+        options: the model (torso height, fingers).
     """
 
     def __init__(
@@ -138,241 +187,254 @@ class FetchIK:
         restarts: int = 4,
         solver: str = "daqp",
         options: FetchModelOptions = FetchModelOptions(),
-        damp_unmet: bool = False,
-        bound_continuous: bool = False,
     ) -> None:
         self.kin = FetchKinematics(options)
         self.model = self.kin.model
+        self.data = mujoco.MjData(self.model)
         self.solver = solver
         self.max_iterations = max_iterations
         self.restarts = restarts
         self.stream_iterations = stream_iterations
-        self.orientation_cost = orientation_cost
-        self.configuration = mink.Configuration(self.model)
-        self.frame_task = mink.FrameTask(GRIP_SITE, "site", position_cost=1.0, orientation_cost=orientation_cost, lm_damping=LM_DAMPING)
-        self.posture_task = mink.PostureTask(self.model, cost=posture_cost)
-        self.posture_task.set_target(self._to_qpos(HOME_JOINTS))
-        self.config_limit = mink.ConfigurationLimit(self.model)
-        self.vmax = np.array([VELOCITY_LIMITS[n] for n in ARM_JOINTS])
-        self.velocity_limit = mink.VelocityLimit(self.model, {mjcf_joint(n): VELOCITY_LIMITS[n] for n in ARM_JOINTS})
-        self._last: NDArray[np.float64] | None = None
-        self._last_t: float | None = None
-        # continuous joints (no limits in the model): QP bounds HOME +- CONTINUOUS_RANGE
+        self.orientation_cost = float(orientation_cost)
+        self.posture_cost = float(posture_cost)
         m = self.model
-        continuous = ~np.isfinite(self.kin.lower) & ~np.isfinite(self.kin.upper)
-        cont_ids = [m.joint(mjcf_joint(n)).id for n, c in zip(ARM_JOINTS, continuous) if c]
-        self._cont_qpos = np.asarray(m.jnt_qposadr[cont_ids], dtype=np.int64)
-        cont_dof = np.asarray(m.jnt_dofadr[cont_ids], dtype=np.int64)
-        home = np.asarray(HOME_JOINTS, dtype=np.float64)[continuous]
-        half = CONTINUOUS_RANGE if bound_continuous else _UNBOUNDED
-        self._cont_lo, self._cont_hi = home - half, home + half
-        self.continuous_limit = _ContinuousLimit(m, self._cont_qpos, cont_dof)
-        self._unmet = False
-        self.damp_unmet = damp_unmet
-        self._ori_cost: float | None = None
-        self._site_id = self.model.site(GRIP_SITE).id
-        self._qpos = np.zeros(self.model.nq)
-        # qpos is exactly the seven arm joints in ARM_JOINTS order (no fingers): plain copies
-        self._qpos_is_arm = m.nq == 7 and bool(np.array_equal(self.kin.qpos_index, np.arange(7)))
-        self._lower_l, self._upper_l = self.kin.lower.tolist(), self.kin.upper.tolist()
-        self._cont_lo_l, self._cont_hi_l = self._cont_lo.tolist(), self._cont_hi.tolist()
-        # The direct DAQP path needs the plain arm: hinge joints only, so that qpos and dof
-        # coordinates coincide and q (-) q' is q - q'. Anything else goes through mink.solve_ik.
-        self._fast = (
-            _daqp is not None
-            and solver == "daqp"
-            and m.nq == m.nv
-            and bool(np.all(m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE))
-            and bool(np.all(m.jnt_qposadr == m.jnt_dofadr))
-            and m.neq == 0
-        )
-        if self._fast:
-            nv = m.nv
-            # the box rows in the order mink stacks them: config_limit's (upper, lower), then
-            # continuous_limit's
-            rows_cfg = np.asarray(self.config_limit.indices, dtype=np.int64)
-            rows_cont = np.asarray(self._cont_qpos, dtype=np.int64)
-            eye = np.eye(nv)
-            pc, pr = eye[rows_cfg], eye[rows_cont]
-            self._G = np.ascontiguousarray(np.vstack([pc, -pc, pr, -pr]))
-            self._blower = np.full(self._G.shape[0], -1e30)
-            self._sense = np.zeros(self._G.shape[0], dtype=c_int)
-            self._posture_eye = eye
-            self._n_cfg = len(rows_cfg)
-            self._rows = np.concatenate([rows_cfg, rows_cont])
-            self._box_lo = np.concatenate([self.config_limit.lower[rows_cfg], self._cont_lo])
-            self._box_hi = np.concatenate([self.config_limit.upper[rows_cfg], self._cont_hi])
-            self._box_gain = np.concatenate([np.full(len(rows_cfg), self.config_limit.gain), np.full(len(rows_cont), self.continuous_limit.gain)])
-            self._W = np.empty((6 + nv, nv))  # stacked weighted Jacobians: frame (6 rows), posture
+        ids = [m.joint(mjcf_joint(n)).id for n in ARM_JOINTS]
+        self._qadr = np.asarray(m.jnt_qposadr[ids], dtype=np.int64)
+        self._dadr = np.asarray(m.jnt_dofadr[ids], dtype=np.int64)
+        self._site_id = m.site(GRIP_SITE).id
+        self._home = np.asarray(HOME_JOINTS, dtype=np.float64).copy()
+        self._roll = np.array([ARM_JOINTS.index(n) for n in CONTINUOUS_JOINTS], dtype=np.int64)
+        # the box: the real position limits, and HOME +- CONTINUOUS_RANGE on the roll joints
+        lo, hi = self.kin.lower.copy(), self.kin.upper.copy()
+        lo[self._roll] = self._home[self._roll] - CONTINUOUS_RANGE
+        hi[self._roll] = self._home[self._roll] + CONTINUOUS_RANGE
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise IKTargetError("the Fetch model has an unlimited joint that is not one of the roll joints")
+        self.lower, self.upper = lo, hi
+        self.vmax = np.array([VELOCITY_LIMITS[n] for n in ARM_JOINTS])
         margin = 0.02  # FetchKinematics.at_limit's default margin (IKResult.at_limit)
         self._at_lo, self._at_hi = self.kin.lower + margin, self.kin.upper - margin
+        self._jacp = np.zeros((3, m.nv))
+        self._jacr = np.zeros((3, m.nv))
+        self._quat = np.zeros(4)
+        self._qerr = np.zeros(4)
+        self._tconj = np.zeros(4)
+        self._phi = np.zeros(3)
+        self._sense = np.zeros(7, dtype=c_int)
+        self._no_rows = np.zeros((0, 7))
+        self._eye7 = np.eye(7)
+        # the target of the current call
+        self._tpos = np.zeros(3)
+        self._tquat: NDArray[np.float64] | None = None
+        # stream state
+        self._last: NDArray[np.float64] | None = None
+        self._lam = LAMBDA0
+        self._t = 0.0  # stream time (s), for GLOBAL_RETRY_S
+        self._retry_at = -math.inf
+        self._dest: NDArray[np.float64] | None = None  # where a global choice sends the arm
         self._pose_q: NDArray[np.float64] | None = None  # the joints of the last answer, and their pose
         self._pose: Pose | None = None
 
-    # -- helpers -------------------------------------------------------------------------------
-    def _to_qpos(self, joints: ArrayLike) -> NDArray[np.float64]:
-        q = np.zeros(self.model.nq)
-        q[self.kin.qpos_index] = np.asarray(joints, dtype=np.float64)
-        return q
-
-    def _clip(self, joints: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.clip(joints, self.kin.lower, self.kin.upper)
-
-    def _set_target(self, pos: ArrayLike, quat: ArrayLike | None) -> tuple[np.ndarray, np.ndarray | None]:
-        pos = np.asarray(pos, dtype=np.float64)
-        if pos.shape != (3,) or not all(map(math.isfinite, pos.tolist())):
-            raise ValueError("IK target position must be 3 finite numbers (m)")
+    # -- kinematics and the objective -----------------------------------------------------------
+    def _set_target(self, pos: ArrayLike, quat: ArrayLike | None) -> None:
+        p = np.asarray(pos, dtype=np.float64)
+        if p.shape != (3,) or not all(map(math.isfinite, p.tolist())):
+            raise IKTargetError("IK target position must be 3 finite numbers (m)")
+        self._tpos = p.copy()
         if quat is None:
-            cost = 0.0
-            q = np.array([1.0, 0.0, 0.0, 0.0])
-        else:
-            q = quat_normalize(quat)
-            if q.shape != (4,) or not all(map(math.isfinite, q.tolist())):
-                raise ValueError("IK target quaternion must be 4 finite numbers (w, x, y, z)")
-            cost = self.orientation_cost
-        if cost != self._ori_cost:
-            self.frame_task.set_orientation_cost(cost)
-            self._ori_cost = cost
-        self.frame_task.set_target(mink.SE3(wxyz_xyz=np.concatenate([q, pos])))
-        return pos, (None if quat is None else q)
-
-    def _site_pose(self, data: mujoco.MjData) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Grip-site position and quaternion in ``data`` (after its kinematics ran)."""
-        return data.site_xpos[self._site_id].copy(), mat_to_quat(data.site_xmat[self._site_id].reshape(3, 3))
-
-    @staticmethod
-    def _pose_errors(ppos: np.ndarray, pquat: np.ndarray, pos: np.ndarray, quat: np.ndarray | None) -> tuple[float, float]:
-        dx, dy, dz = (ppos - pos).tolist()
-        pe = math.sqrt(dx * dx + dy * dy + dz * dz)
-        re = 0.0 if quat is None else float(quat_angle(pquat, quat))
-        return pe, re
-
-    def _set_unmet(self, unmet: bool) -> None:
-        """Damp the frame task more while it cannot be met (see the module notes)."""
-        if unmet != self._unmet:
-            self.frame_task.lm_damping = UNMET_LM_DAMPING if unmet else LM_DAMPING
-            self._unmet = unmet
-
-    def _step(self, dt: float, limits) -> None:
-        """One QP step of the frame and posture tasks under ``limits``; integrates the configuration."""
-        cfg = self.configuration
-        if not self._fast or len(limits) != 1 or limits[0] is not self.config_limit:
-            vel = mink.solve_ik(cfg, [self.frame_task, self.posture_task], dt, self.solver, damping=1e-6, limits=[*limits, self.continuous_limit])
-            cfg.integrate_inplace(vel, dt)
+            self._tquat = None
             return
-        # What mink.solve_ik(cfg, [frame_task, posture_task], dt, "daqp", damping=1e-6,
-        # limits=[config_limit, continuous_limit]) builds, for an arm of hinge joints: the same
-        # weighted residuals stacked (W, e), H = W^T W + (damping + mu) I, c = -e W, and the box
-        # rows gain * (upper - q) >= dq >= -gain * (q - lower), then DAQP.
-        Jf, ef, mu = self.frame_task.compute_qp_residual(cfg)
-        q = cfg.data.qpos
-        post = self.posture_task
-        ep = post.cost * (-post.gain * (q - post.target_q))
-        mu += post.lm_damping * float(ep @ ep)
-        W = self._W
-        W[:6] = Jf
-        np.multiply(post.cost[:, None], self._posture_eye, out=W[6:])
-        H = W.T @ W
-        H.flat[:: H.shape[0] + 1] += 1e-6 + mu
-        c = -(np.concatenate([ef, ep]) @ W)
-        g = self._box_gain
-        qb = q[self._rows]
-        up, down = g * (self._box_hi - qb), g * (qb - self._box_lo)
-        k = self._n_cfg
-        h = np.concatenate([up[:k], down[:k], up[k:], down[k:]])
-        x, _, exitflag, _ = _daqp.solve(H, c, self._G, h, self._blower, self._sense)
-        if exitflag <= 0:
-            raise mink.NoSolutionFound(self.solver)
-        cfg.integrate_inplace(x / dt, dt)
+        q = np.asarray(quat, dtype=np.float64)
+        if q.shape != (4,) or not all(map(math.isfinite, q.tolist())) or float(q @ q) < 1e-18:
+            raise IKTargetError("IK target quaternion must be 4 finite numbers (w, x, y, z), not all zero")
+        q = quat_normalize(q)
+        self._tquat = q
+        mujoco.mju_negQuat(self._tconj, q)
 
-    def _iterate(self, q0: NDArray[np.float64], pos, quat, iterations: int, dt: float, limits, stream: bool = False) -> tuple[NDArray[np.float64], int, Pose | None]:
-        """Iterate from ``q0``; returns the clipped joints, the iterations used and their pose
-        (None when clipping moved them away from the iterate the pose belongs to). ``stream``:
-        the next frame of a stream (damp the frame task while it cannot be met; the state
-        carries over from the previous frame), else a new problem with the normal damping."""
-        cfg = self.configuration
-        if not stream:
-            self._set_unmet(False)
-        qpos = self._qpos
-        qpos[self.kin.qpos_index] = q0
-        cfg.update(qpos)
-        # continuous joints: HOME +- CONTINUOUS_RANGE, widened to the start (never a jump back)
-        q0c = qpos[self._cont_qpos]
-        lim = self.continuous_limit
-        if _within(q0c.tolist(), self._cont_lo_l, self._cont_hi_l):
-            lim.set_bounds(self._cont_lo, self._cont_hi)
+    def _eval(self, q: NDArray[np.float64], w: float) -> _Eval:
+        """Forward kinematics of ``q`` into ``self.data`` and the objective f_w there."""
+        q = np.array(q, dtype=np.float64)
+        d = self.data
+        d.qpos[self._qadr] = q
+        mujoco.mj_kinematics(self.model, d)
+        pos = d.site_xpos[self._site_id].copy()
+        mujoco.mju_mat2Quat(self._quat, d.site_xmat[self._site_id])
+        quat = self._quat.copy()
+        dp = pos - self._tpos
+        pe2 = float(dp @ dp)
+        dq = q - self._home
+        f = pe2 + self.posture_cost**2 * float(dq @ dq)
+        if self._tquat is None:
+            return _Eval(q, math.sqrt(pe2), 0.0, dp, None, f, pos, quat)
+        mujoco.mju_mulQuat(self._qerr, quat, self._tconj)  # R(q) R*^T
+        mujoco.mju_quat2Vel(self._phi, self._qerr, 1.0)  # its rotation vector, angle in [0, pi]
+        phi = self._phi.copy()
+        re2 = float(phi @ phi)
+        return _Eval(q, math.sqrt(pe2), math.sqrt(re2), dp, phi, f + w * w * re2, pos, quat)
+
+    def _gradient_model(self, ev: _Eval, w: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(J^T J, J^T r) of f_w at ``ev`` (whose kinematics ``self.data`` holds)."""
+        m, d = self.model, self.data
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self._site_id)
+        Jp = self._jacp[:, self._dadr]
+        c2 = self.posture_cost**2
+        A = Jp.T @ Jp
+        g = Jp.T @ ev.dp + c2 * (ev.q - self._home)
+        if ev.phi is not None and w > 0.0:
+            Jr = _so3_left_jacobian_inverse(ev.phi) @ self._jacr[:, self._dadr]
+            A += (w * w) * (Jr.T @ Jr)
+            g += (w * w) * (Jr.T @ ev.phi)
+        A.flat[::8] += c2
+        return A, g
+
+    def _box_step(self, A: NDArray[np.float64], g: NDArray[np.float64], lam: float, lo: NDArray[np.float64], hi: NDArray[np.float64]) -> NDArray[np.float64]:
+        """argmin 0.5 dq^T (A + lam I) dq + g^T dq subject to lo <= dq <= hi."""
+        H = A + lam * self._eye7
+        dq = -np.linalg.solve(H, g)
+        if bool(np.all(dq >= lo)) and bool(np.all(dq <= hi)):
+            return dq
+        if _daqp is not None and self.solver == "daqp":
+            x, _, exitflag, _ = _daqp.solve(H, g, self._no_rows, hi, lo, self._sense)
+            if exitflag > 0:
+                return np.clip(x, lo, hi)
         else:
-            lim.set_bounds(np.minimum(self._cont_lo, q0c), np.maximum(self._cont_hi, q0c))
-        if self._fast:
-            k = self._n_cfg
-            self._box_lo[k:], self._box_hi[k:] = lim.lower, lim.upper
-        ppos, pquat = self._site_pose(cfg.data)
-        pe, re = self._pose_errors(ppos, pquat, pos, quat)
-        it = 0
-        prev = math.inf
-        while it < iterations and not (pe <= POS_TOL * 0.25 and re <= ROT_TOL * 0.25):
-            if stream and self.damp_unmet:
-                # the frame task cannot be met: a residual above UNMET_POS_ERROR that the last
-                # step did not halve (a reachable target converges much faster than that)
-                if pe <= UNMET_POS_ERROR:
-                    self._set_unmet(False)
-                elif pe > 0.5 * prev:
-                    self._set_unmet(True)
-                prev = pe
-            it += 1
-            self._step(dt, limits)
-            ppos, pquat = self._site_pose(cfg.data)
-            pe, re = self._pose_errors(ppos, pquat, pos, quat)
-        q = cfg.data.qpos.copy() if self._qpos_is_arm else cfg.data.qpos[self.kin.qpos_index]
-        if _within(q.tolist(), self._lower_l, self._upper_l):  # the QP keeps it within limits
-            return q, it, Pose(ppos, pquat)
-        return self._clip(q), it, None
+            import qpsolvers
 
-    def _result(self, q, pos, quat, iterations, velocity_limited=False, pose: Pose | None = None) -> IKResult:
-        if pose is None:
-            pose = self.kin.fk(q)
-        pe, re = self._pose_errors(pose.pos, pose.quat, pos, quat)
-        self._pose_q, self._pose = q.copy(), pose
+            x = qpsolvers.solve_qp(H, g, lb=lo, ub=hi, solver=self.solver)
+            if x is not None:
+                return np.clip(x, lo, hi)
+        return np.clip(dq, lo, hi)  # pragma: no cover - a box QP with H positive definite is always solvable
+
+    def _descend(self, ev: _Eval, w: float, lo: NDArray[np.float64], hi: NDArray[np.float64], iterations: int, lam: float) -> tuple[_Eval, int, float]:
+        """Levenberg-Marquardt from ``ev`` within ``lo <= q <= hi``: at most ``iterations``
+        trial steps; returns the best iterate (``self.data`` holds its kinematics only if the
+        last trial was accepted), the trials used and the final damping."""
+        it = 0
+        model: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        f_ref = ev.f  # stagnation: f must fall by a fraction _STALL every _STALL_WINDOW trials
+        while it < iterations and not ev.done:
+            if model is None:
+                model = self._gradient_model(ev, w)
+            A, g = model
+            box_lo = np.maximum(lo - ev.q, -STEP_BOX)
+            box_hi = np.minimum(hi - ev.q, STEP_BOX)
+            dq = self._box_step(A, g, lam, box_lo, box_hi)
+            if not bool(np.any(dq)):  # held at the box in every descent direction
+                break
+            it += 1
+            trial = self._eval(np.clip(ev.q + dq, lo, hi), w)
+            if trial.f < ev.f:
+                ev, model = trial, None
+                lam = max(lam / 3.0, LAMBDA_MIN)
+            else:
+                lam *= 4.0
+                if lam > LAMBDA_MAX:
+                    break
+            if it % _STALL_WINDOW == 0:
+                if f_ref - ev.f <= _STALL * f_ref:
+                    break
+                f_ref = ev.f
+        return ev, it, lam
+
+    def _bounds(self, q0: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The box for a start ``q0``: limits and roll bounds, the latter widened to ``q0``."""
+        return np.minimum(self.lower, q0), np.maximum(self.upper, q0)
+
+    def _result(self, ev: _Eval, iterations: int, velocity_limited: bool = False) -> IKResult:
+        q = ev.q.copy()
+        self._pose_q, self._pose = q.copy(), Pose(ev.pos.copy(), ev.quat.copy())
         return IKResult(
             joints=q,
-            pos_error=pe,
-            rot_error=re,
-            converged=bool(pe <= POS_TOL and re <= ROT_TOL),
+            pos_error=ev.pe,
+            rot_error=ev.re,
+            converged=bool(ev.pe <= POS_TOL and ev.re <= ROT_TOL),
             at_limit=bool(((q <= self._at_lo) | (q >= self._at_hi)).any()),
             velocity_limited=velocity_limited,
             iterations=iterations,
         )
 
+    @staticmethod
+    def _converged(ev: _Eval) -> bool:
+        return ev.pe <= POS_TOL and ev.re <= ROT_TOL
+
+    def _position_first(self, a: _Eval, b: _Eval) -> bool:
+        """``a`` is better than ``b``: lower position error; within ``_TIE_POS`` lower
+        orientation error; within ``_TIE_ROT`` too, nearer home (less wound)."""
+        if abs(a.pe - b.pe) > _TIE_POS:
+            return a.pe < b.pe
+        if abs(a.re - b.re) > _TIE_ROT:
+            return a.re < b.re
+        return float(np.sum((a.q - self._home) ** 2)) < float(np.sum((b.q - self._home) ** 2)) - 1e-9
+
+    def _seeds(self, first: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64]):
+        """``first``, then ``restarts`` deterministic pseudo-random seeds (rolls within +-pi)."""
+        yield first
+        rng = np.random.default_rng(0)
+        slo, shi = self.kin.lower.copy(), self.kin.upper.copy()
+        slo[self._roll], shi[self._roll] = -np.pi, np.pi
+        for _ in range(self.restarts):
+            yield np.clip(rng.uniform(slo, shi) * 0.9, lo, hi)
+
+    def _global(self, q0: NDArray[np.float64], seeds: list[NDArray[np.float64]]) -> _Eval | None:
+        """Solve from ``seeds`` or, if none of them meets the target, from restarts; of the
+        answers that meet it the one nearest ``q0`` in travel time at the velocity limits (None
+        if none meets it)."""
+        w = self.orientation_cost
+        restarts = list(self._seeds(self._home, self.lower, self.upper))[1:]
+        for group in (seeds, restarts):
+            best, best_cost = None, math.inf
+            for s in group:
+                ev, _, _ = self._descend(self._eval(s, w), w, self.lower, self.upper, self.max_iterations, LAMBDA0)
+                if self._converged(ev):
+                    cost = float(np.max(np.abs(ev.q - q0) / self.vmax))
+                    if cost < best_cost:
+                        best, best_cost = ev, cost
+            if best is not None:
+                return best
+        return None
+
     # -- public API ----------------------------------------------------------------------------
     def solve(self, pos: ArrayLike, quat: ArrayLike | None = None, seed: ArrayLike | None = None) -> IKResult:
         """Iterate to convergence for one target pose (base frame; ``quat`` None = position only).
 
-        If the seed (default ``HOME_JOINTS``) does not converge, up to ``restarts`` deterministic
-        pseudo-random seeds are tried and the answer with the smallest error is returned.
+        From the seed (default ``HOME_JOINTS``) and, if it does not converge, up to ``restarts``
+        deterministic pseudo-random seeds; when none converges, a second phase puts the position
+        first (see the module notes) and the answer is the closest feasible pose found.
         """
-        pos, quat = self._set_target(pos, quat)
-        q0 = self._clip(np.asarray(HOME_JOINTS if seed is None else seed, dtype=np.float64).copy())
-        q, it, pose = self._iterate(q0, pos, quat, self.max_iterations, dt=0.2, limits=[self.config_limit])
-        best = self._result(q, pos, quat, it, pose=pose)
-        best_pose = self._pose
-        rng = np.random.default_rng(0)
-        lo = np.where(np.isfinite(self.kin.lower), self.kin.lower, -np.pi)
-        hi = np.where(np.isfinite(self.kin.upper), self.kin.upper, np.pi)
-        for _ in range(self.restarts if not best.converged else 0):
-            q, n, pose = self._iterate(rng.uniform(lo, hi) * 0.9, pos, quat, self.max_iterations, dt=0.2, limits=[self.config_limit])
-            it += n
-            cand = self._result(q, pos, quat, it, pose=pose)
-            if cand.pos_error + 0.1 * cand.rot_error < best.pos_error + 0.1 * best.rot_error:
-                best, best_pose = cand, self._pose
-            if best.converged:
-                break
-        self._pose_q, self._pose = best.joints.copy(), best_pose
-        return IKResult(**{**best.__dict__, "iterations": it})
+        self._set_target(pos, quat)
+        q0 = np.clip(np.asarray(HOME_JOINTS if seed is None else seed, dtype=np.float64), self.kin.lower, self.kin.upper)
+        lo, hi = self._bounds(q0)
+        w = self.orientation_cost
+        tried: list[_Eval] = []
+        total = 0
+        best: _Eval | None = None
+        for s in self._seeds(q0, lo, hi):
+            ev, n, _ = self._descend(self._eval(s, w), w, lo, hi, self.max_iterations, LAMBDA0)
+            total += n
+            tried.append(ev)
+            if best is None or ev.f < best.f - _TIE_POS**2:
+                best = ev
+            if self._converged(ev):
+                return self._result(ev, total)
+        assert best is not None
+        # no seed met the pose: position first, from each answer of the first phase
+        wp = min(PRIORITY_WEIGHT, w)
+        for ev in tried:
+            ev2, n, _ = self._descend(self._eval(ev.q, wp), wp, lo, hi, self.max_iterations, LAMBDA0)
+            total += n
+            for cand in (ev, ev2):
+                if self._position_first(cand, best):
+                    best = cand
+        return self._result(best, total)
 
     def reset(self, joints: ArrayLike | None = None) -> None:
         """Forget the stream state; the next :meth:`track` starts from ``joints`` (or solves fresh)."""
-        self._last = None if joints is None else self._clip(np.asarray(joints, dtype=np.float64).copy())
-        self._last_t = None
+        self._last = None if joints is None else np.clip(np.asarray(joints, dtype=np.float64), self.kin.lower, self.kin.upper)
+        self._lam = LAMBDA0
+        self._t = 0.0
+        self._retry_at = -math.inf
+        self._dest = None
 
     @property
     def last_joints(self) -> NDArray[np.float64] | None:
@@ -386,59 +448,79 @@ class FetchIK:
             return Pose(self._pose.pos.copy(), self._pose.quat.copy())
         return self.kin.fk(result.joints)
 
+    def _stream_weight(self, pe: float) -> float:
+        w = self.orientation_cost
+        if pe <= PRIORITY_FROM:
+            return w
+        return max(w * PRIORITY_FROM / pe, min(PRIORITY_WEIGHT, w))
+
+    def _trapped(self, ev: _Eval, w: float, lo: NDArray[np.float64], hi: NDArray[np.float64]) -> list[tuple[int, float]]:
+        """The roll joints held at their bound by ``ev`` that the objective pushes outwards, each
+        with the direction (-1, +1) of the 2 pi shift that brings it inside; ``ev`` misses."""
+        out = []
+        for j in self._roll.tolist():
+            qj = float(ev.q[j])
+            if qj >= hi[j] - 1e-9:
+                out.append((j, -1.0))
+            elif qj <= lo[j] + 1e-9:
+                out.append((j, 1.0))
+        if not out:
+            return out
+        self._eval(ev.q, w)  # the kinematics of ev for its gradient
+        _, g = self._gradient_model(ev, w)
+        return [(j, s) for j, s in out if g[j] * s > 0.0]  # descent (-g) points outwards
+
     def track(self, pos: ArrayLike, quat: ArrayLike | None = None, dt: float | None = None) -> IKResult:
         """Follow a stream of targets: warm start from the previous answer.
 
         Args:
             pos, quat: target in the base frame (``quat`` None = position only).
-            dt: seconds since the previous target; the joint step is limited to the Fetch
-                velocity limits times ``dt``. None = 1/60 s. The first call of a stream (or after
-                :meth:`reset` without joints) solves to convergence from ``HOME_JOINTS``.
+            dt: seconds since the previous target; each joint moves at most its Fetch velocity
+                limit times ``dt`` (``dt`` capped at ``MAX_STEP_DT``). None = 1/60 s. The first
+                call of a stream (or after :meth:`reset` without joints) solves to convergence
+                from ``HOME_JOINTS``.
         """
         if self._last is None:
             res = self.solve(pos, quat)
-            self._last = res.joints
+            self._last = res.joints.copy()
             return res
-        pos, quat = self._set_target(pos, quat)
-        dt = 1.0 / 60.0 if dt is None or not np.isfinite(dt) or dt <= 0 else float(dt)
-        q, it, pose = self._iterate(self._last, pos, quat, self.stream_iterations, dt=0.1, limits=[self.config_limit], stream=True)
-        step = q - self._last
-        max_step = self.vmax * dt
-        scale = float(np.max(np.abs(step) / max_step))
-        limited = scale > 1.0
-        if limited:
-            q = self._last + step / scale
-            pose = None
-        self._last = q
-        return self._result(q, pos, quat, it, velocity_limited=limited, pose=pose)
-
-
-def _within(values: list[float], lower: list[float], upper: list[float]) -> bool:
-    """lower <= values <= upper elementwise (False for NaN), on Python floats: cheaper than
-    numpy for seven numbers."""
-    return all(lo <= v <= hi for v, lo, hi in zip(values, lower, upper))
-
-
-class _ContinuousLimit(mink.Limit):
-    """Box bounds on hinge joints (qpos addresses ``qpos``, dof addresses ``dof``) as QP rows in the
-    form of mink's ``ConfigurationLimit``: ``-gain * (q - lower) <= dq <= gain * (upper - q)``;
-    :meth:`set_bounds` changes them (the IK widens them to each iteration's start)."""
-
-    def __init__(self, model, qpos: NDArray[np.int64], dof: NDArray[np.int64], gain: float = _LIMIT_GAIN) -> None:
-        self.model = model
-        self.qpos = np.asarray(qpos, dtype=np.int64)
-        self.gain = gain
-        sel = np.eye(model.nv)[np.asarray(dof, dtype=np.int64)]
-        self._G = np.vstack([sel, -sel])
-        self.lower = np.full(len(self.qpos), -np.inf)
-        self.upper = np.full(len(self.qpos), np.inf)
-
-    def set_bounds(self, lower: NDArray[np.float64], upper: NDArray[np.float64]) -> None:
-        self.lower, self.upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
-
-    def compute_qp_inequalities(self, configuration, dt: float) -> mink.Constraint:
-        del dt
-        if len(self.qpos) == 0:
-            return mink.Constraint()
-        q = configuration.data.qpos[self.qpos]
-        return mink.Constraint(G=self._G, h=np.concatenate([self.gain * (self.upper - q), self.gain * (q - self.lower)]))
+        self._set_target(pos, quat)
+        dt = 1.0 / 60.0 if dt is None or not math.isfinite(dt) or dt <= 0 else float(dt)
+        self._t += dt
+        q_prev = self._last
+        reach = self.vmax * min(dt, MAX_STEP_DT)
+        lo_b, hi_b = self._bounds(q_prev)
+        lo, hi = np.maximum(lo_b, q_prev - reach), np.minimum(hi_b, q_prev + reach)
+        iters = 0
+        if self._dest is not None:  # on the way to a globally chosen solution
+            w = self.orientation_cost
+            dest, iters, _ = self._descend(self._eval(self._dest, w), w, self.lower, self.upper, self.stream_iterations, LAMBDA0)
+            if self._converged(dest):
+                q = np.clip(dest.q, lo, hi)
+                if np.array_equal(q, dest.q):
+                    self._dest = None  # arrived: from here the local iteration tracks again
+                else:
+                    self._dest = dest.q
+                ev = self._eval(q, w)
+                self._last = q
+                return self._result(ev, iters, velocity_limited=self._dest is not None)
+            self._dest = None  # the target left the reach of that branch: track locally
+        w = self._stream_weight(self._eval(q_prev, self.orientation_cost).pe)
+        ev, n, self._lam = self._descend(self._eval(q_prev, w), w, lo, hi, self.stream_iterations, self._lam)
+        iters += n
+        if not self._converged(ev) and self._t >= self._retry_at:
+            trapped = self._trapped(ev, w, lo_b, hi_b)
+            if trapped:
+                seed = ev.q.copy()
+                for j, s in trapped:
+                    seed[j] += s * 2.0 * np.pi
+                dest = self._global(q_prev, [np.clip(seed, self.lower, self.upper)])
+                if dest is None:
+                    self._retry_at = self._t + GLOBAL_RETRY_S
+                else:
+                    self._dest = dest.q
+                    q = np.clip(dest.q, lo, hi)
+                    ev = self._eval(q, self.orientation_cost)
+        self._last = ev.q.copy()
+        limited = bool(np.any(np.abs(ev.q - q_prev) >= reach * (1.0 - 1e-9)))
+        return self._result(ev, iters, velocity_limited=limited and not self._converged(ev))
