@@ -8,6 +8,7 @@ EXTRAS="dev"
 # extras for learning (issue 10):
 
 # extras for generation / fan-out (issue 11):
+EXTRAS="$EXTRAS,ray"
 
 # extras for review / viewer (issue 12):
 
