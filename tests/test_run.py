@@ -54,7 +54,7 @@ def test_make_executor_picks_the_backend_and_rejects_bad_workers():
     with make_executor(workers=1) as ex:
         assert isinstance(ex, InlineExecutor)
     with make_executor(workers=2) as ex:
-        assert isinstance(ex, ProcessExecutor) and ex.workers == 2 and "2 local worker processes" == ex.describe()
+        assert isinstance(ex, ProcessExecutor) and ex.workers == 2 and ex.describe() == "on 2 local worker processes"
     with make_executor() as ex:
         assert ex.workers == len(os.sched_getaffinity(0))
     for bad in (0, -2):
@@ -137,6 +137,44 @@ def test_ctrl_c_cancels_the_job_and_stops_the_workers():
         assert not Path(f"/proc/{pid}").exists() or "Z" in Path(f"/proc/{pid}/stat").read_text().split(")")[1][:3]
 
 
+# ------------------------------------------------------------------------- jobs over episodes
+
+ARDEMO = str(Path(sys.executable).with_name("ardemo"))
+
+
+@pytest.fixture(scope="module")
+def raw(tmp_path_factory):
+    """A dataset of four synthetic reach3 demonstrations (recorded through the live pipeline)."""
+    from ardemo.capture.synthetic import synthesize_dataset
+    from ardemo.dataset import Dataset
+
+    path = tmp_path_factory.mktemp("jobs") / "raw"
+    with Dataset.create(path) as ds:
+        synthesize_dataset(ds, "reach3", 4, seed=3)
+    return path
+
+
+def check_one_dataset(path: Path, n: int) -> list:
+    """The dataset at ``path`` holds ``n`` episodes whose catalog agrees with the files."""
+    from ardemo.dataset import Dataset
+
+    with Dataset.open(path) as ds:
+        assert ds.recover() == [] and ds.problems == []
+        rows = ds.catalog()
+        assert len(rows) == n == len(list((path / "episodes").glob("*.h5")))
+        assert not list((path / "episodes").glob(".*"))  # no journals or temporary files left
+        return rows
+
+
+def test_process_cli_fans_out_on_two_workers_into_one_dataset(raw, tmp_path):
+    out = tmp_path / "proc"
+    r = subprocess.run([ARDEMO, "process", str(raw), "--out", str(out), "--workers", "2"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "on 2 local worker processes" in r.stdout and "4 episodes" in r.stdout
+    rows = check_one_dataset(out, 4)
+    assert all(row.parent and row.metrics.get("method") for row in rows)
+
+
 # ------------------------------------------------------------------------------------ Ray
 
 ray = pytest.importorskip("ray", reason="Ray is an optional extra: pip install 'ardemo[ray]'")
@@ -151,7 +189,7 @@ def local_ray():
 
 def test_local_ray_runs_items_in_ray_workers_on_loopback(local_ray):
     assert local_ray.address.startswith("127.0.0.1:") and local_ray.workers == 2
-    assert "local Ray at 127.0.0.1:" in local_ray.describe()
+    assert local_ray.describe().startswith("on a local Ray at 127.0.0.1:")
     assert not any(Path.home().joinpath(p).exists() for p in (".ray/auth_token",))
     seen = []
     outcomes = local_ray.map(root_or_fail, ITEMS, progress=lambda d, t: seen.append(d))
@@ -183,6 +221,30 @@ def test_joining_nothing_is_one_sentence():
         capture_output=True, text=True, timeout=120,
     )
     assert r.stdout.startswith("RunError could not join the Ray cluster at 127.0.0.1:9: nothing answers there"), r.stdout + r.stderr[-1000:]
+
+
+def test_process_and_replay_under_ray_land_in_one_dataset_and_failures_do_not_sink_them(local_ray, raw, tmp_path):
+    from ardemo.dataset import Dataset
+    from ardemo.processing import process_dataset
+
+    with Dataset.open(raw) as src, Dataset.create(tmp_path / "proc") as dst:
+        ids = src.ids()
+        failures: list = []
+        results = process_dataset(src, dst, "paper", ids=[*ids[:2], "no-such-episode", *ids[2:]], executor=local_ray, failures=failures)
+    assert [r.source_id for r in results] == ids
+    assert [f.source_id for f in failures] == ["no-such-episode"] and "unknown episode id" in failures[0].error
+    rows = check_one_dataset(tmp_path / "proc", 4)
+    assert sorted(r.parent for r in rows) == sorted(ids)
+    # a second driver (the CLI) joins this Ray through its loopback address and replays them
+    out = tmp_path / "replay.json"
+    r = subprocess.run([ARDEMO, "replay", str(tmp_path / "proc"), "--ray", local_ray.address, "--json", str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "on the Ray cluster at 127.0.0.1:" in r.stdout
+    import json
+
+    got = json.loads(out.read_text())
+    assert len(got) == 8 and {g["episode"] for g in got} == {row.id for row in rows}
+    assert sum(g["success"] for g in got) >= 6
 
 
 def test_closing_the_local_ray_stops_every_process_it_started(local_ray):

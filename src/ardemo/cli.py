@@ -6,6 +6,7 @@ stderr and exit code 1.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Optional
 
@@ -144,6 +145,8 @@ def process(
     keep_every: Optional[int] = typer.Option(None, "--keep-every", help="paper, every-k: keep every K-th sample"),
     epsilon: Optional[float] = typer.Option(None, "--epsilon", help="rdp: tolerance, metres"),
     error_bound: Optional[float] = typer.Option(None, "--error-bound", help="awe: reconstruction error bound, metres"),
+    workers: Optional[int] = typer.Option(None, "--workers", help="worker processes (default: one per core; 1 = in this process)"),
+    ray: Optional[str] = typer.Option(None, "--ray", help="fan out on Ray: local, or a cluster address host:port"),
 ) -> None:
     """Process every episode (key poses + downsampling, a baseline, or a smoother); metrics go to the output catalog."""
     from .dataset import Dataset
@@ -155,9 +158,12 @@ def process(
     make_method(method, params)  # reject a bad method or parameter before creating --out
     src = Dataset.open(dataset)
     dst = Dataset.open_or_create(out, robot=src.robot)
-    with progress_bar() as bar:
-        job = bar.add_task(f"process ({method})", total=len(src.ids()))
-        results = process_dataset(src, dst, method, params, progress=lambda done, total: bar.update(job, completed=done))
+    n = len(src.ids())
+    failures: list = []
+    with fanout(workers, ray, n) as ex, progress_bar() as bar:
+        job = bar.add_task(f"process ({method}) {ex.describe()}", total=n)
+        results = process_dataset(src, dst, method, params, progress=lambda done, total: bar.update(job, completed=done), executor=ex, failures=failures)
+    print_failures("could not be processed", [(f.source_id, f.error) for f in failures])
     console.print(metrics_table(summarize([r.metrics for r in results]), f"{len(results)} episodes → {dst.path}"))
 
 
@@ -202,6 +208,8 @@ def replay(
     video: Optional[Path] = typer.Option(None, "--video", help="folder for one MP4 per episode"),
     json_out: Optional[Path] = typer.Option(None, "--json", help="write the per-episode results (a JSON list) here"),
     task: Optional[str] = typer.Option(None, "--task", help="only this task's episodes"),
+    workers: Optional[int] = typer.Option(None, "--workers", help="worker processes (default: one per core; 1 = in this process)"),
+    ray: Optional[str] = typer.Option(None, "--ray", help="fan out on Ray: local, or a cluster address host:port"),
 ) -> None:
     """Replay episodes as delta joints in simulation and judge them (ours and/or the stock envs)."""
     import json
@@ -215,9 +223,11 @@ def replay(
         _check_task(task)
     ds = Dataset.open(dataset)
     n = len(ds.ids(task=task))
-    with progress_bar() as bar:
-        job = bar.add_task(f"replay ({judge})", total=n)
-        results = replay_dataset(ds, judge=judge, video_dir=video, task=task, progress=lambda k: bar.advance(job, k))
+    failures: list = []
+    with fanout(workers, ray, n) as ex, progress_bar() as bar:
+        job = bar.add_task(f"replay ({judge}) {ex.describe()}", total=n)
+        results = replay_dataset(ds, judge=judge, video_dir=video, task=task, progress=lambda k: bar.advance(job, k), executor=ex, failures=failures)
+    print_failures("could not be replayed", [(f.episode, f.error) for f in failures])
     table = Table(title=f"replay of {n} episodes in {ds.path}")
     for col in ("task", "judge", "episodes", "success rate", "mean final distance m"):
         table.add_column(col, justify="left" if col in ("task", "judge") else "right")
@@ -309,6 +319,36 @@ def serve(
 
 # --- generation commands (issue 11: generate) ---
 # (add this section's commands below this line)
+
+WORKERS_HELP = "worker processes on this machine (default: one per core; 1 = in this process); with --ray local: Ray's CPUs"
+RAY_HELP = "fan out on Ray: 'local' starts one on this machine (loopback), or the address host:port of a running cluster"
+
+
+@contextmanager
+def fanout(workers: Optional[int], ray: Optional[str], n_items: int):
+    """The executor of ``--workers``/``--ray`` for a job of ``n_items`` (a job of one item runs
+    in this process unless asked otherwise); its errors become one sentence and exit 1."""
+    from .run import RunError, make_executor
+
+    if ray is None and workers is None and n_items <= 1:
+        workers = 1
+    try:
+        ex = make_executor(workers=workers, ray=ray)
+    except RunError as e:
+        err_console.print(f"error: {e}", markup=False, highlight=False)
+        raise typer.Exit(1)
+    try:
+        yield ex
+    finally:
+        ex.close()
+
+
+def print_failures(what: str, failures: list[tuple[str, str]], limit: int = 10) -> None:
+    """One line per item of a job that failed (the job itself went on)."""
+    for eid, error in failures[:limit]:
+        err_console.print(f"warning: {eid} {what}: {error}", markup=False, highlight=False)
+    if len(failures) > limit:
+        err_console.print(f"warning: {len(failures) - limit} more episodes {what}", markup=False, highlight=False)
 
 # --- end of section ---
 

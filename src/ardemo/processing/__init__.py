@@ -30,7 +30,7 @@ from .methods import (
     process_episode,
 )
 from .metrics import DEFAULT_TOLERANCE_S, aggregate_metrics, episode_metrics, key_event_scores, ldlj, path_sparc, sparc
-from .pipeline import ProcessResult, dataset_summary, process_dataset, summarize
+from .pipeline import ProcessFailure, ProcessJob, ProcessResult, dataset_summary, process_dataset, summarize
 from .simplify import awe_indices, rdp_indices
 from .smoothing import one_euro, savitzky_golay
 
@@ -45,6 +45,8 @@ __all__ = [
     "Method",
     "OneEuro",
     "Plan",
+    "ProcessFailure",
+    "ProcessJob",
     "ProcessResult",
     "ProcessingError",
     "RDP",

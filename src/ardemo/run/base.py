@@ -74,7 +74,7 @@ class Executor:
         return sorted(done, key=lambda o: o.index)
 
     def describe(self) -> str:
-        """One line saying where the work runs, e.g. ``2 local worker processes``."""
+        """Where the work runs, e.g. ``on 2 local worker processes``, ``in this process``."""
         return self.kind
 
     def close(self) -> None:

@@ -79,7 +79,7 @@ class ProcessExecutor(Executor):
         return self.workers
 
     def describe(self) -> str:
-        return f"{self.workers} local worker process{'es' if self.workers != 1 else ''}"
+        return f"on {self.workers} local worker process{'es' if self.workers != 1 else ''}"
 
     def _get_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:

@@ -184,7 +184,7 @@ class RayExecutor(Executor):
         return cls(ray, max(1, cpus), address, False, None, {})
 
     def describe(self) -> str:
-        where = "a local Ray" if self.owned else "the Ray cluster"
+        where = "on a local Ray" if self.owned else "on the Ray cluster"
         return f"{where} at {self.address} ({self.workers} CPUs)"
 
     # ---------------------------------------------------------------- backend

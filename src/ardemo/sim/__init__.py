@@ -10,7 +10,7 @@ import os as _os
 _os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering; read when mujoco is imported
 
 from .env import ENV_IDS, FetchJointEnv, register_envs  # noqa: E402
-from .replay import JUDGES, ReplayResult, judge_episode, replay_dataset, replay_episode, summarize, waypoint_arrivals  # noqa: E402
+from .replay import JUDGES, JudgeKit, ReplayFailure, ReplayJob, ReplayResult, judge_episode, replay_dataset, replay_episode, summarize, waypoint_arrivals  # noqa: E402
 from .scene import TASKS, FetchSim, SimParams  # noqa: E402
 
 register_envs()
@@ -24,6 +24,6 @@ def render_episode_video(*args, **kwargs):  # noqa: ANN002, ANN003 - thin lazy w
 
 
 __all__ = [
-    "ENV_IDS", "JUDGES", "TASKS", "FetchJointEnv", "FetchSim", "ReplayResult", "SimParams", "judge_episode",
+    "ENV_IDS", "JUDGES", "TASKS", "FetchJointEnv", "FetchSim", "JudgeKit", "ReplayFailure", "ReplayJob", "ReplayResult", "SimParams", "judge_episode",
     "register_envs", "render_episode_video", "replay_dataset", "replay_episode", "summarize", "waypoint_arrivals",
 ]

@@ -232,6 +232,85 @@ def _open_dataset(ds: Any) -> Any:
     return ds
 
 
+class JudgeKit:
+    """The sims one process needs to judge episodes, made on first use and reused: one
+    :class:`FetchJointEnv` and one stock judge per task, one kinematics model. Close it when done."""
+
+    def __init__(self) -> None:
+        self.kin = FetchKinematics()
+        self._envs: dict[str, FetchJointEnv] = {}
+        self._stock: dict[str, Any] = {}
+
+    def judge(self, ep: Episode, judges: Iterable[str] = JUDGES) -> list[ReplayResult]:
+        """Replay ``ep`` with each of ``judges`` (``ardemo``, ``gymnasium``), in that order."""
+        check_task(ep.task)
+        out: list[ReplayResult] = []
+        for j in judges:
+            if j == "ardemo":
+                env = self._envs.get(ep.task) or self._envs.setdefault(ep.task, FetchJointEnv(ep.task))
+                out.append(replay_episode(ep, env=env, kinematics=self.kin))
+            elif j == "gymnasium":
+                if ep.task not in self._stock:
+                    from .stock import StockJudge
+
+                    self._stock[ep.task] = StockJudge(ep.task, kinematics=self.kin)
+                out.append(judge_episode(ep, judge=self._stock[ep.task], kinematics=self.kin))
+            else:
+                raise ArdemoError(f"unknown judge {j!r}; use ardemo, gymnasium or both.")
+        return out
+
+    def close(self) -> None:
+        """Close every sim it made."""
+        for e in self._envs.values():
+            e.close()
+        for s in self._stock.values():
+            s.close()
+        self._envs.clear()
+        self._stock.clear()
+
+
+_WORKER_KIT: dict[int, JudgeKit] = {}
+"""pid -> the JudgeKit of a worker process (jobs run many items per worker; building the sims
+costs more than judging one episode). Never used in the process that starts a job."""
+
+
+def worker_judge_kit() -> JudgeKit:
+    """This worker process's :class:`JudgeKit` (made once per process)."""
+    kit = _WORKER_KIT.get(os.getpid())
+    if kit is None:
+        kit = _WORKER_KIT[os.getpid()] = JudgeKit()
+    return kit
+
+
+@dataclass(frozen=True)
+class ReplayJob:
+    """One item of ``replay_dataset`` over an executor: replay the episode ``eid`` of the dataset
+    at ``dataset`` with ``judges`` (and render its video into ``video_dir``). Picklable."""
+
+    dataset: str
+    judges: tuple[str, ...]
+    video_dir: str | None = None
+
+    def __call__(self, eid: str, kit: JudgeKit | None = None, ds: Any = None) -> list[ReplayResult]:
+        from ..dataset.worker import dataset_in_worker
+
+        ep = (ds or dataset_in_worker(self.dataset)).load(eid)
+        results = (kit or worker_judge_kit()).judge(ep, self.judges)
+        if self.video_dir is not None:
+            from .video import render_episode_video
+
+            render_episode_video(ep, Path(self.video_dir) / f"{ep.id}.mp4")
+        return results
+
+
+@dataclass
+class ReplayFailure:
+    """An episode that could not be replayed (its error, one sentence); the job went on."""
+
+    episode: str
+    error: str
+
+
 def replay_dataset(
     ds: Any,
     judge: str = "both",
@@ -239,10 +318,16 @@ def replay_dataset(
     progress: Callable[[int], None] | None = None,
     ids: Iterable[str] | None = None,
     task: str | None = None,
+    executor: Any = None,
+    failures: list[ReplayFailure] | None = None,
 ) -> list[ReplayResult]:
     """Replay every episode of a dataset (or ``ids``, or those of ``task``) with ``judge``
     (``ardemo``, ``gymnasium`` or ``both``); optionally write one MP4 per episode to
     ``video_dir`` (``<episode id>.mp4``). ``progress`` is called with 1 after each episode.
+
+    ``executor``: an ``ardemo.run`` executor to fan the episodes out on (None: this process).
+    ``failures``: a list that collects the episodes that could not be replayed while the job
+    goes on; without it the first such episode raises (an ``ArdemoError``).
 
     Results come in episode order, ours before the stock env's for each episode.
     """
@@ -252,34 +337,34 @@ def replay_dataset(
             raise ArdemoError(f"unknown judge {judge!r}; use ardemo, gymnasium or both.")
     ds = _open_dataset(ds)
     episode_ids = list(ids) if ids is not None else list(ds.ids(task=task))
-    kin = FetchKinematics()
-    envs: dict[str, FetchJointEnv] = {}
-    stock: dict[str, Any] = {}
+    job = ReplayJob(str(ds.path), tuple(judges), None if video_dir is None else str(video_dir))
     results: list[ReplayResult] = []
-    try:
-        for eid in episode_ids:
-            ep = ds.load(eid)
-            check_task(ep.task)
-            if "ardemo" in judges:
-                env = envs.get(ep.task) or envs.setdefault(ep.task, FetchJointEnv(ep.task))
-                results.append(replay_episode(ep, env=env, kinematics=kin))
-            if "gymnasium" in judges:
-                if ep.task not in stock:
-                    from .stock import StockJudge
-
-                    stock[ep.task] = StockJudge(ep.task, kinematics=kin)
-                results.append(judge_episode(ep, judge=stock[ep.task], kinematics=kin))
-            if video_dir is not None:
-                from .video import render_episode_video
-
-                render_episode_video(ep, Path(video_dir) / f"{ep.id}.mp4")
-            if progress is not None:
-                progress(1)
-    finally:
-        for e in envs.values():
-            e.close()
-        for s in stock.values():
-            s.close()
+    lost: list[ReplayFailure] = []
+    if executor is None:
+        kit = JudgeKit()
+        try:
+            for eid in episode_ids:
+                try:
+                    results.extend(job(eid, kit=kit, ds=ds))
+                except ArdemoError as e:
+                    if failures is None:
+                        raise
+                    lost.append(ReplayFailure(eid, str(e)))
+                if progress is not None:
+                    progress(1)
+        finally:
+            kit.close()
+    else:
+        outcomes = executor.map(job, episode_ids, progress=None if progress is None else (lambda done, total: progress(1)))
+        for o in outcomes:
+            if o.ok:
+                results.extend(o.value)
+            else:
+                lost.append(ReplayFailure(o.item, o.error))
+        if lost and failures is None:
+            raise ArdemoError(f"episode {lost[0].episode} could not be replayed: {lost[0].error}")
+    if failures is not None:
+        failures.extend(lost)
     return results
 
 
