@@ -6,6 +6,7 @@ EXTRAS="dev"
 # extras for the real Fetch (issue 9):
 
 # extras for learning (issue 10):
+EXTRAS="$EXTRAS,learn"
 
 # extras for generation / fan-out (issue 11):
 
