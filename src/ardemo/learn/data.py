@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
@@ -73,6 +74,9 @@ class LearningEpisode:
         parent: the raw episode it was derived from ("" for raw ones).
         n_samples: recorded samples in the source episode.
         replay: the judge's verdict on the replay (:class:`~ardemo.sim.ReplayResult` as a dict).
+        states: (T, S) the simulator's full physics state at each observation
+            (``mujoco.mjSTATE_FULLPHYSICS``: time, qpos, qvel, act, ...) for consumers that
+            restore states (robomimic's ``states``); None where not recorded.
     """
 
     id: str
@@ -87,6 +91,7 @@ class LearningEpisode:
     parent: str = ""
     n_samples: int = 0
     replay: dict[str, Any] = field(default_factory=dict)
+    states: NDArray[np.float64] | None = None
 
     def __len__(self) -> int:
         return int(self.time.shape[0])
@@ -115,12 +120,22 @@ class _Recorder:
     def __init__(self, env: FetchJointEnv, spec: Spec) -> None:
         self.env, self.spec = env, spec
         self.obs: list[NDArray[np.float64]] = []
+        self.states: list[NDArray[np.float64]] = []
         self._half_step = 0.5 * env.sim.model.opt.timestep
 
     def __call__(self, sim: FetchSim) -> None:
         # the first physics step at or after t_k (2 ms steps; rounding-proof by half a step)
         if sim.time + self._half_step >= len(self.obs) * self.spec.control_dt:
             self.obs.append(self.spec.observe(sim, self.env.tracker.n_reached))
+            self.states.append(physics_state(sim))
+
+
+def physics_state(sim: FetchSim) -> NDArray[np.float64]:
+    """The simulator's full physics state (``mjSTATE_FULLPHYSICS``: time, qpos, qvel, act, ...)."""
+    what = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    out = np.empty(mujoco.mj_stateSize(sim.model, what))
+    mujoco.mj_getState(sim.model, sim.data, out, what)
+    return out
 
 
 def target_path(ep: Episode, times: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -168,7 +183,7 @@ def episode_learning_data(
     return LearningEpisode(
         id=ep.id, task=ep.task, spec=spec, time=times, obs=obs, actions=actions, targets=targets,
         source=ep.meta.source, processed=is_processed(ep), parent=ep.meta.parent or "", n_samples=len(ep),
-        replay=result.to_dict(),
+        replay=result.to_dict(), states=np.array(rec.states, dtype=np.float64),
     ), result
 
 
@@ -241,7 +256,8 @@ def resample(le: LearningEpisode, control_dt: float) -> LearningEpisode:
     Observations are interpolated per field of the spec (linear; quaternions renormalised;
     ``hold`` fields take the previous step's value); the joint-target path is interpolated and
     re-differenced into the joint deltas; the gripper command is the one in force at the new
-    step's start. The spec of the result carries the new ``control_dt``.
+    step's start; physics states (if recorded) are the previous step's. The spec of the result
+    carries the new ``control_dt``.
     """
     if not control_dt > 0:
         raise LearnError("the control period must be positive.")
@@ -271,6 +287,7 @@ def resample(le: LearningEpisode, control_dt: float) -> LearningEpisode:
     return LearningEpisode(
         id=le.id, task=le.task, spec=spec, time=t_new, obs=obs, actions=actions, targets=targets, source=le.source,
         processed=le.processed, parent=le.parent, n_samples=le.n_samples, replay=dict(le.replay),
+        states=None if le.states is None else le.states[prev],
     )
 
 
