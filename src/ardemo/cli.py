@@ -304,6 +304,43 @@ def serve(
 # --- export commands (issue 10: export) ---
 # (add this section's commands below this line)
 
+
+@app.command()
+def export(
+    dataset: Path = typer.Argument(..., help="dataset folder (raw or processed episodes)"),
+    fmt: str = typer.Option(..., "--format", help="robomimic (HDF5 file), lerobot (v3.0 folder), rosbag or mcap (folder, one ROS1 file per episode)"),
+    out: Path = typer.Option(..., "--out", help="file (robomimic) or folder (the others) to create; never replaced"),
+    accepted_only: bool = typer.Option(False, "--accepted-only", help="only episodes reviewed as accepted (default: accepted and unreviewed; rejected never)"),
+    task: Optional[str] = typer.Option(None, "--task", help="only this task's episodes (robomimic and lerobot hold one task)"),
+    fps: Optional[int] = typer.Option(None, "--fps", help="lerobot: frames per second (default 25, the policies' control rate)"),
+) -> None:
+    """Export episodes for robomimic, LeRobot or ROS (bag / MCAP); see docs/export.md."""
+    from .dataset import Dataset
+    from .export import FORMATS, export_dataset
+
+    if fmt not in FORMATS:
+        raise typer.BadParameter(f"choose one of {', '.join(FORMATS)}.", param_hint="--format")
+    if task is not None:
+        _check_task(task)
+    ds = Dataset.open(dataset)
+    with progress_bar() as bar:
+        job = bar.add_task(f"export ({fmt})", total=None)
+        result = export_dataset(
+            ds, fmt, out, accepted_only=accepted_only, task=task, fps=fps,
+            progress=lambda done, total: bar.update(job, completed=done, total=total),
+        )
+    if result.skipped:
+        console.print(result.skipped)
+    for eid, reason in result.dropped.items():
+        console.print(f"[yellow]dropped[/] {eid}: {reason}")
+    unit = "messages" if fmt in ("rosbag", "mcap") else "steps"
+    table = Table(title=f"{fmt} export of {ds.path}")
+    for col in ("episodes", "dropped", unit, "files"):
+        table.add_column(col, justify="right")
+    table.add_row(str(len(result.episodes)), str(len(result.dropped)), str(sum(result.samples)), str(len(result.files)))
+    console.print(table)
+    console.print(f"export written to {result.path}")
+
 # --- end of section ---
 
 

@@ -21,11 +21,13 @@ FORMATS: tuple[str, ...] = ("robomimic", "lerobot", "rosbag", "mcap")
 
 
 def export_dataset(
-    ds: Dataset, fmt: str, out: str | Path, *, accepted_only: bool = False,
-    progress: Callable[[int, int], None] | None = None,
+    ds: Dataset, fmt: str, out: str | Path, *, accepted_only: bool = False, task: str | None = None,
+    fps: int | None = None, progress: Callable[[int, int], None] | None = None,
 ) -> ExportResult:
     """Export the episodes of ``ds`` to ``out`` in format ``fmt`` (one of :data:`FORMATS`).
 
+    ``task``: only that task's episodes (robomimic and LeRobot hold one task; a dataset of several
+    needs it). ``fps``: LeRobot's frame rate (default 25, the policies' control rate).
     ``progress(done, total)`` is called after each episode. Raises :class:`ExportError` for an
     unknown format, an output that exists, or a selection with nothing to export.
     """
@@ -34,11 +36,19 @@ def export_dataset(
     out = Path(out)
     if out.resolve() == Path(ds.path).resolve() or Path(ds.path).resolve() in out.resolve().parents:
         raise ExportError(f"--out {out} is inside the dataset {ds.path}; export somewhere else")
-    if fmt in ("rosbag", "mcap"):
-        from .ros_export import export_ros
+    if fps is not None and fmt != "lerobot":
+        raise ExportError("--fps applies to the lerobot format only (the others keep their own timing)")
+    if fmt == "robomimic":
+        from .robomimic import export_robomimic
 
-        return export_ros(ds, fmt, out, accepted_only=accepted_only, progress=progress)
-    raise ExportError(f"the {fmt} export is not available yet")
+        return export_robomimic(ds, out, accepted_only=accepted_only, task=task, progress=progress)
+    if fmt == "lerobot":
+        from .lerobot import DEFAULT_FPS, export_lerobot
+
+        return export_lerobot(ds, out, accepted_only=accepted_only, task=task, fps=DEFAULT_FPS if fps is None else fps, progress=progress)
+    from .ros_export import export_ros
+
+    return export_ros(ds, fmt, out, accepted_only=accepted_only, task=task, progress=progress)
 
 
 __all__ = ["FORMATS", "ExportError", "ExportResult", "export_dataset"]

@@ -102,7 +102,7 @@ def episode_info(ep: Episode) -> dict[str, Any]:
         "id": m.id, "task": m.task, "robot": m.robot, "source": m.source, "device": m.device,
         "operator": m.operator, "created": m.created, "complete": bool(m.complete),
         "parent": m.parent, "processing": m.processing,
-        "verdict": getattr(m, "verdict", None), "verdict_reason": getattr(m, "verdict_reason", ""),
+        "verdict": m.verdict, "verdict_reason": m.verdict_reason, "generation": m.generation,
         "joint_names": list(m.joint_names), "fixed_joints": dict(m.fixed_joints),
         "frames": {"poses": BASE_FRAME, "hand": HEADSET_FRAME},
         "quaternion_order_in_this_json": "w,x,y,z",

@@ -14,12 +14,12 @@ _WRITERS = {"rosbag": (write_bag, ".bag"), "mcap": (write_mcap, ".mcap")}
 
 
 def export_ros(
-    ds: Dataset, fmt: str, out: Path, *, accepted_only: bool = False,
+    ds: Dataset, fmt: str, out: Path, *, accepted_only: bool = False, task: str | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> ExportResult:
     """Write one file per selected episode into the folder ``out`` (``fmt``: rosbag or mcap)."""
     write, suffix = _WRITERS[fmt]
-    ids, skipped = select_episodes(ds, accepted_only)
+    ids, skipped = select_episodes(ds, accepted_only, task)
     out = prepare_output(Path(out), folder=True)
     result = ExportResult(format=fmt, path=out, skipped=skipped)
     for k, eid in enumerate(ids):

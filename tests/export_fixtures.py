@@ -1,0 +1,25 @@
+"""Small real datasets for the export tests: synthetic push demos (live pipeline), processed by
+Algorithm 1 (irregular sample times), with verdicts so the selection rules are exercised."""
+
+from pathlib import Path
+
+from ardemo.capture.synthetic import synthesize_dataset
+from ardemo.dataset import Dataset
+from ardemo.processing import process_dataset
+
+
+def make_datasets(root: Path) -> dict:
+    """raw: 4 push takes (accepted, rejected, unreviewed, unreviewed); processed: the
+    Algorithm-1 versions of those processing uses, the first of them rejected. Paths and ids."""
+    raw = Dataset.create(root / "raw")
+    ids = synthesize_dataset(raw, "push", 4, seed=3)
+    raw.set_verdict(ids[0], "accepted", by="test")
+    raw.set_verdict(ids[1], "rejected", reason="operator dropped the block", by="test")
+    proc = Dataset.create(root / "processed")
+    process_dataset(raw, proc, "paper", {})
+    pids = proc.ids()
+    proc.set_verdict(pids[0], "rejected", reason="test", by="test")
+    out = {"raw": raw.path, "raw_ids": ids, "processed": proc.path, "processed_ids": pids}
+    raw.close()
+    proc.close()
+    return out
