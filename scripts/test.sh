@@ -19,6 +19,7 @@ bash scripts/install_browser.sh
 # system installs for the real Fetch (issue 9):
 
 # separate venvs for export readers (issue 10):
+bash scripts/install_interop.sh
 
 # installs for generation / fan-out (issue 11):
 

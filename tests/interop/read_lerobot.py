@@ -1,6 +1,6 @@
 """Run by .venv-interop's Python: load an ardemo LeRobot v3.0 export with ledataset's
 LeRobotDataset (lerobot-dataset 0.4.4) from its local root, offline, and print what it read as
-JSON on the last line.
+JSON on the last line (an action chunk of 3 frames per item, as chunking policies load it).
 
 Usage: python read_lerobot.py ROOT
 """
@@ -12,10 +12,12 @@ import sys
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # a local root only: never the hub
 
 import numpy as np
-from ledataset.datasets.lerobot_dataset import LeRobotDataset
+from ledataset.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 
 root = sys.argv[1]
-ds = LeRobotDataset("ardemo/export", root=root, delta_timestamps={"action": [0.0, 1.0 / 25, 2.0 / 25]} if "--chunk" in sys.argv else None)
+fps = LeRobotDatasetMetadata("ardemo/export", root=root).fps
+# an action chunk of 3 frames, as chunking policies (ACT, diffusion) load it: checks the timestamps
+ds = LeRobotDataset("ardemo/export", root=root, delta_timestamps={"action": [0.0, 1.0 / fps, 2.0 / fps]})
 meta = ds.meta
 first, last = ds[0], ds[len(ds) - 1]
 ep1_start = int(meta.episodes[1]["dataset_from_index"]) if meta.total_episodes > 1 else None
