@@ -160,7 +160,9 @@ def robomimic_file(data, tmp_path_factory):
     path = tmp_path_factory.mktemp("rm") / "push.hdf5"
     r = ardemo("export", data["processed"], "--format", "robomimic", "--out", path)
     assert r.returncode == 0, r.stderr
-    assert "skipped 1 rejected" in r.stdout and str(path) in r.stdout.replace("\n", "")
+    with Dataset.open(data["processed"]) as ds:
+        skipped = ds.select().summary()
+    assert skipped.startswith("skipped ") and skipped in r.stdout and str(path) in r.stdout.replace("\n", "")
     return path
 
 
@@ -249,3 +251,15 @@ def test_mixed_tasks_need_a_task_for_learning_formats(tmp_path):
     result = export_dataset(ds, "rosbag", tmp_path / "bags")  # ROS bags take any mix
     assert len(result.files) == 2
     ds.close()
+
+
+def test_message_times_come_from_created_exactly():
+    from ardemo.dataset import EpisodeMeta
+    from ardemo.sim.scripted import scripted_episode
+
+    ep = scripted_episode("push")
+    ep.meta = EpisodeMeta(**{**ep.meta.__dict__, "created": "2026-12-16T09:14:53.250000+01:00"})
+    assert episode_start_ns(ep) == 1797408893_250000000  # 08:14:53.25 UTC, no float rounding
+    ep.meta.created = "yesterday"
+    with pytest.raises(ExportError, match="created"):
+        episode_start_ns(ep)

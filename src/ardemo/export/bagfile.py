@@ -26,8 +26,9 @@ def write_bag(ep: Episode, path: Path) -> int:
     try:
         with Writer(tmp) as w:
             conns = {}
+            present = {m.topic for m in messages}
             for topic, msgtype in TOPIC_TYPES.items():
-                if not any(m.topic == topic for m in messages):
+                if topic not in present:
                     continue
                 msgdef, md5 = message_definition(msgtype)
                 conns[topic] = w.add_connection(

@@ -24,7 +24,7 @@ class ExportResult:
         path: the file or folder written.
         files: every file written (one per episode for bags and MCAP files).
         episodes: ids of the episodes exported, in order.
-        samples: samples (or steps, or messages for bags) written per exported episode.
+        samples: per exported episode: steps (robomimic, LeRobot) or messages (bag, MCAP).
         dropped: episode id -> the reason it was left out (e.g. a failed replay).
         skipped: ``Selection.summary()`` of the episodes the selection left out ("" if none).
     """
@@ -62,7 +62,8 @@ def episode_start_ns(ep: Episode) -> int:
         raise ExportError(f"episode {ep.id} has no valid 'created' time ({ep.meta.created!r}) to stamp its messages with") from None
     if t.tzinfo is None:
         t = t.replace(tzinfo=_dt.timezone.utc)
-    return int(round(t.timestamp())) * 1_000_000_000 + t.microsecond * 1000
+    d = t - _dt.datetime(1970, 1, 1, tzinfo=_dt.timezone.utc)  # exact: no float seconds
+    return (d.days * 86_400 + d.seconds) * 1_000_000_000 + d.microseconds * 1000
 
 
 def prepare_output(path: Path, *, folder: bool) -> Path:

@@ -50,7 +50,9 @@ def write_mcap(ep: Episode, path: Path) -> int:
             w.add_metadata("ardemo.episode", {"json": json.dumps(episode_info(ep))})
             seq: dict[str, int] = {}
             for m in messages:
-                cls = classes.get(m.msgtype) or classes.setdefault(m.msgtype, _message_class(m.msgtype))
+                if m.msgtype not in classes:
+                    classes[m.msgtype] = _message_class(m.msgtype)
+                cls = classes[m.msgtype]
                 seq[m.topic] = seq.get(m.topic, -1) + 1
                 w.write_message(m.topic, cls(m.data), log_time=m.time_ns, publish_time=m.time_ns, sequence=seq[m.topic])
             w.finish()

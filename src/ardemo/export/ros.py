@@ -142,8 +142,8 @@ def episode_messages(ep: Episode) -> list[RosMessage]:
     names = list(ep.meta.joint_names) + list(ep.meta.fixed_joints)
     fixed = np.array([float(v) for v in ep.meta.fixed_joints.values()], dtype=np.float64)
     empty = np.zeros(0, dtype=np.float64)
-    JointState, PoseStamped, Bool, Float32 = (T[f"{n}"] for n in (
-        "sensor_msgs/msg/JointState", "geometry_msgs/msg/PoseStamped", "std_msgs/msg/Bool", "std_msgs/msg/Float32"))
+    JointState, PoseStamped = T["sensor_msgs/msg/JointState"], T["geometry_msgs/msg/PoseStamped"]
+    Bool, Float32, PoseArray = T["std_msgs/msg/Bool"], T["std_msgs/msg/Float32"], T["geometry_msgs/msg/PoseArray"]
     for i in range(len(ep)):
         t = int(stamps[i])
         emit(TOPIC_JOINT_STATES, t, JointState(
@@ -154,7 +154,6 @@ def episode_messages(ep: Episode) -> list[RosMessage]:
             emit(TOPIC_PINCH, t, Float32(data=float(ep.pinch[i])))
         if ep.hand is not None and bool(ep.tracked[i]) and np.all(np.isfinite(ep.hand[i])):
             joints = ep.hand[i].astype(np.float64)
-            emit(TOPIC_HAND, t, T["geometry_msgs/msg/PoseArray"](
-                header=header(i, HEADSET_FRAME), poses=[pose(j[:3], j[3:7]) for j in joints]))
+            emit(TOPIC_HAND, t, PoseArray(header=header(i, HEADSET_FRAME), poses=[pose(j[:3], j[3:7]) for j in joints]))
     out.sort(key=lambda e: (e[0], e[1]))
     return [m for _, _, m in out]
