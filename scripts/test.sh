@@ -6,6 +6,7 @@ EXTRAS="dev"
 # extras for the real Fetch (issue 9):
 
 # extras for learning (issue 10):
+EXTRAS="$EXTRAS,learn"
 
 # extras for generation / fan-out (issue 11):
 EXTRAS="$EXTRAS,ray"
@@ -20,6 +21,7 @@ bash scripts/install_browser.sh
 bash scripts/install_ros.sh   # Debian ros_comm (rospy, actionlib, rosmaster, messages) + .pth into .venv
 
 # separate venvs for export readers (issue 10):
+bash scripts/install_interop.sh
 
 # installs for generation / fan-out (issue 11):
 
