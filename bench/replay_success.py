@@ -21,7 +21,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from ardemo.capture import synthesize_dataset
+from ardemo.demonstrator import synthesize_dataset
 from ardemo.dataset import Dataset
 from ardemo.processing import process_dataset
 from ardemo.sim import replay_dataset

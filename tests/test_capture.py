@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ardemo.capture import REACHABLE_POS_TOL, CaptureSession
-from ardemo.capture.synthetic import record_synthetic_episode, synthesize_dataset
+from ardemo.demonstrator import record_synthetic_episode, synthesize_dataset
 from ardemo.dataset import Dataset
 from ardemo.demonstrator import DemonstratorConfig, sample_and_synthesize
 from ardemo.hands.calibration import Calibration

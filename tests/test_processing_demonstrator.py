@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ardemo.capture import synthesize_dataset
+from ardemo.demonstrator import synthesize_dataset
 from ardemo.dataset import Dataset
 from ardemo.processing import process_dataset, summarize
 

@@ -459,7 +459,7 @@ def test_pairing_token_and_tls(tmp_path):
 
 
 def test_non_loopback_hosts_get_tls_and_a_token(tmp_path):
-    from ardemo.server.hub import ServerState
+    from ardemo.server.host import ServerState
 
     cfg = ServeConfig(dataset=tmp_path / "ds", task="reach3", host="192.0.2.10", ros_tcp_port=None)
     assert cfg.use_tls and not cfg.loopback

@@ -127,7 +127,7 @@ def test_waypoint_arrivals_are_ordered():
 
 def test_recorded_demonstration_reproduces_its_scene_and_succeeds():
     """A demonstration recorded through the live pipeline (synthetic demonstrator -> CaptureSession)."""
-    from ardemo.capture import record_synthetic_episode
+    from ardemo.demonstrator import record_synthetic_episode
 
     ep = record_synthetic_episode("pick_place", seed=1)
     assert ep.meta.source == "synthetic" and ep.truth_ee_pos is not None

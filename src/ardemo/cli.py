@@ -56,7 +56,7 @@ def synth(
     no_noise: bool = typer.Option(False, "--no-noise", help="turn every tracking/tremor/calibration noise term off"),
 ) -> None:
     """Synthesize demonstrations with the synthetic AR demonstrator, recorded through the live pipeline."""
-    from .capture.synthetic import synthesize_dataset
+    from .demonstrator import synthesize_dataset
     from .dataset import Dataset
     from .demonstrator import DemonstratorConfig
 
@@ -243,7 +243,7 @@ def serve(
     ros_tcp_port: int = typer.Option(10000, "--ros-tcp-port", help="ROS-TCP endpoint port (0 = any free port, -1 = none)"),
     calibration: Optional[Path] = typer.Option(None, "--calibration", help="headset->robot calibration JSON (default: the documented default alignment)"),
     operator: str = typer.Option("", "--operator", help="operator name recorded with each take"),
-    ros_allow: list[str] = typer.Option([], "--ros-allow", help="ROS-TCP client address or network allowed beyond loopback (repeat, or comma-separate)"),
+    ros_allow: list[str] = typer.Option([], "--ros-allow", help="ROS-TCP client address or network allowed (repeat, or comma-separate); the list is exact: add localhost to keep loopback. Default: loopback only"),
     scene_seed: int = typer.Option(0, "--scene-seed", help="seed of the task scene (block, goal, waypoints) shown in the headset"),
     ik_processes: int = typer.Option(0, "--ik-processes", help="run the headsets' IK in this many worker processes (for many headsets on a many-core host; 0 = in the server process)"),
 ) -> None:

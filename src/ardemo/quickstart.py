@@ -16,7 +16,7 @@ import numpy as np
 from rich.progress import Progress
 from rich.table import Table
 
-from .capture.synthetic import synthesize_dataset
+from .demonstrator import synthesize_dataset
 from .dataset import Dataset
 from .errors import DatasetError
 from .processing import process_dataset

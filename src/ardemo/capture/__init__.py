@@ -1,13 +1,8 @@
-"""capture: the one pipeline from hand frames (or EE poses) to IK joints, feedback and episodes."""
+"""capture: the one pipeline from hand frames (or EE poses) to IK joints, feedback and episodes.
+
+It knows no source: headsets, the Unity app and the synthetic demonstrator (``demonstrator.record``)
+all feed :class:`CaptureSession` the same way."""
 
 from .session import REACHABLE_POS_TOL, REACHABLE_ROT_TOL, WARN_POS_ERROR, CaptureSession, Feedback
 
-__all__ = ["CaptureSession", "Feedback", "REACHABLE_POS_TOL", "REACHABLE_ROT_TOL", "WARN_POS_ERROR", "record_synthetic_episode", "synthesize_dataset"]
-
-
-def __getattr__(name):  # the synthetic recorder pulls in the demonstrator; load it on first use
-    if name in ("record_synthetic_episode", "synthesize_dataset", "episode_seed"):
-        from . import synthetic
-
-        return getattr(synthetic, name)
-    raise AttributeError(name)
+__all__ = ["CaptureSession", "Feedback", "REACHABLE_POS_TOL", "REACHABLE_ROT_TOL", "WARN_POS_ERROR"]

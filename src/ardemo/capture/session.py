@@ -93,6 +93,8 @@ class CaptureSession:
         retarget: retargeting options (grasp point, orientation mode, pinch thresholds, filter).
         ik: an IK solver to use (one per session: it keeps the stream's warm start).
         record_hand: store the raw 25 joints in ``/hand`` when the source provides them.
+        flush_interval_s: the longest time (s) a recorded sample waits in memory before it is in
+            the take's fsynced journal (what a crash or SIGKILL can lose at most, plus one fsync).
     """
 
     def __init__(
@@ -107,6 +109,7 @@ class CaptureSession:
         retarget: RetargetConfig | None = None,
         ik: FetchIK | None = None,
         record_hand: bool = True,
+        flush_interval_s: float = 1.0,
     ) -> None:
         self.task = task
         self.source = source
@@ -119,6 +122,7 @@ class CaptureSession:
         self.retargeter = Retargeter(self.retarget_config, self.calibration)
         self.ik = ik if ik is not None else FetchIK()
         self.record_hand = record_hand
+        self.flush_interval_s = float(flush_interval_s)
         self._lock = threading.RLock()
         self._take: _Take | None = None
         self._writer = None
@@ -266,7 +270,9 @@ class CaptureSession:
             episode_id = new_episode_id(self.task)
             self._take = _Take(episode_id)
             if self.dataset is not None:
-                self._writer = self.dataset.begin_episode(self._meta(episode_id), hand_joints=self._hand_joints, scene=self.scene or None)
+                self._writer = self.dataset.begin_episode(
+                    self._meta(episode_id), hand_joints=self._hand_joints, scene=self.scene or None, flush_interval_s=self.flush_interval_s
+                )
             return episode_id
 
     def set_truth(self, ee_pos=None, event_time=None, event_kind=None) -> None:

@@ -7,6 +7,16 @@ together with the ground truth (noise-free EE path, key events). See :mod:`.synt
 """
 
 from .config import NOISE_TERMS, DemonstratorConfig
+from .record import episode_seed, record_synthetic_episode, synthesize_dataset
 from .synth import SyntheticDemo, sample_and_synthesize, synthesize
 
-__all__ = ["NOISE_TERMS", "DemonstratorConfig", "SyntheticDemo", "sample_and_synthesize", "synthesize"]
+__all__ = [
+    "NOISE_TERMS",
+    "DemonstratorConfig",
+    "SyntheticDemo",
+    "episode_seed",
+    "record_synthetic_episode",
+    "sample_and_synthesize",
+    "synthesize",
+    "synthesize_dataset",
+]

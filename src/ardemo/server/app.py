@@ -14,25 +14,31 @@ Routes:
     ``POST /api/record``        ``{"action": "start"|"stop"|"discard", "session": id?}``
     ``WS  /ws``                 the session protocol (``docs/protocol.md``)
 
-When the run has a pairing token, ``/api/*`` and ``/ws`` require it (``?token=`` or the header
-``X-Ardemo-Token``): HTTP 403 without it, and a WebSocket is refused before it opens (HTTP 403,
-which browsers report as close code 1006; clients that get as far as an open socket get 1008).
+Routes come in groups (:data:`ROUTE_GROUPS`: pages, robot, api, ws), mounted in one place by
+:func:`create_app`; a new group is one function added there. Every request passes the Host check
+(``guard.HostCheck``); ``/api/*`` (except health) and ``/ws`` pass :class:`~.guard.Guard`: Origin,
+the pairing token when the run has one (``?token=`` or ``X-Ardemo-Token``; HTTP 403, a WebSocket is
+refused before it opens, which browsers report as 1006), a token-failure rate limit (429), and for
+POSTs a JSON content type or the token header (415).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 import re
 import time
 from pathlib import Path
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from starlette.applications import Starlette
 from starlette.requests import Request
 from starlette.responses import FileResponse, JSONResponse, PlainTextResponse, RedirectResponse, Response
-from starlette.routing import Mount, Route, WebSocketRoute
+from starlette.middleware import Middleware
+from starlette.routing import BaseRoute, Mount, Route, WebSocketRoute
 from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
@@ -40,8 +46,9 @@ from ..errors import ArdemoError
 from ..robot.assets import fetch_mesh_dir
 from ..robot.urdf import fetch_urdf
 from . import protocol as P
-from .hub import Connection, HeadsetClient, ServerState
-from .workers import WorkerDied
+from .errors import CaptureFailed, SessionLost
+from .guard import Guard, HostCheck
+from .host import HeadsetClient, SessionHost
 
 log = logging.getLogger("ardemo.server")
 
@@ -58,10 +65,6 @@ def missing_vendor_packages() -> list[str]:
     return [p for p in VENDOR_PACKAGES if not (NODE_MODULES / p / "package.json").is_file()]
 
 
-def _token_of(request: Request | WebSocket) -> str | None:
-    return request.query_params.get("token") or request.headers.get("x-ardemo-token")
-
-
 async def _receive(ws: WebSocket) -> str | bytes | None:
     """The next message's text (or bytes); raises WebSocketDisconnect when the peer left."""
     msg = await ws.receive()
@@ -72,10 +75,52 @@ async def _receive(ws: WebSocket) -> str | bytes | None:
     return msg.get("bytes")
 
 
-def create_app(state: ServerState) -> Starlette:
-    """The Starlette app of one server process (all state lives in ``state``)."""
-    urdf_cache: dict[str, str] = {}
-    mesh_dir = fetch_mesh_dir()
+class Connection:
+    """A WebSocket with a send lock (the reply path and the console pushes share it)."""
+
+    def __init__(self, websocket: WebSocket) -> None:
+        self.websocket = websocket
+        self._lock = asyncio.Lock()
+        self.closed = False
+
+    async def send(self, obj: dict[str, Any]) -> bool:
+        """Send one message; False if the socket is gone (never raises for a closed peer)."""
+        if self.closed:
+            return False
+        try:
+            async with self._lock:
+                await self.websocket.send_text(P.dumps(obj))
+            return True
+        except (WebSocketDisconnect, RuntimeError, OSError):  # the peer went away mid-send
+            self.closed = True
+            return False
+
+    async def close(self, code: int, reason: str = "") -> None:
+        if self.closed:
+            return
+        self.closed = True
+        with contextlib.suppress(RuntimeError, OSError):
+            await self.websocket.close(code=code, reason=reason.encode()[:120].decode(errors="ignore"))
+
+
+def json_response(obj: Any, status_code: int = 200) -> Response:
+    """JSON with unknown numbers as null (never a 500 for a NaN)."""
+    return Response(P.dumps(obj), status_code=status_code, media_type="application/json")
+
+
+RouteGroup = Callable[[SessionHost, Guard], list[BaseRoute]]
+"""A function returning one group of routes; API routes wrap their endpoints with
+``guard.http(fn, mutating=...)`` (Origin, token, content type) and WebSocket routes call
+``guard.check(ws)`` before accepting. Every route is behind the Host check."""
+
+
+def api_error(exc: ArdemoError) -> Response:
+    """The HTTP answer to a user error: 400 with one sentence."""
+    return JSONResponse({"error": str(exc)}, status_code=400)
+
+
+def page_routes(state: SessionHost, guard: Guard) -> list[BaseRoute]:
+    """The headset page, the console page, their scripts and styles, the vendor modules."""
 
     def page(name: str):
         async def endpoint(request: Request) -> Response:
@@ -94,9 +139,25 @@ def create_app(state: ServerState) -> Starlette:
         q = request.url.query
         return RedirectResponse("/headset" + (f"?{q}" if q else ""), status_code=307)
 
+    vendor = [Mount(f"/vendor/{p}", app=StaticFiles(directory=NODE_MODULES / p, check_dir=False), name=f"vendor-{p}") for p in VENDOR_PACKAGES]
+    return [
+        Route("/", index),
+        Route("/headset", page("headset.html")),
+        Route("/console", page("console.html")),
+        Mount("/js", app=StaticFiles(directory=WEB_DIR / "js"), name="js"),
+        Mount("/css", app=StaticFiles(directory=WEB_DIR / "css"), name="css"),
+        *vendor,
+    ]
+
+
+def robot_routes(state: SessionHost, guard: Guard) -> list[BaseRoute]:
+    """The twin: a URDF generated from ardemo's MuJoCo model, and its STL meshes."""
+    urdf_cache: dict[str, str] = {}
+    mesh_dir = fetch_mesh_dir()
+
     async def urdf(request: Request) -> Response:
         if "urdf" not in urdf_cache:
-            urdf_cache["urdf"] = await asyncio.get_running_loop().run_in_executor(state.executor, fetch_urdf, "meshes/")
+            urdf_cache["urdf"] = await state.run(fetch_urdf, "meshes/")
         return Response(urdf_cache["urdf"], media_type="application/xml", headers=NO_CACHE)
 
     async def mesh(request: Request) -> Response:
@@ -106,44 +167,51 @@ def create_app(state: ServerState) -> Starlette:
             return PlainTextResponse(f"no mesh {name!r}", status_code=404)
         return FileResponse(path, media_type="model/stl", headers={"Cache-Control": "max-age=86400"})
 
-    def guarded(fn):
-        async def endpoint(request: Request) -> Response:
-            if not state.authorized(_token_of(request)):
-                return JSONResponse({"error": "a valid pairing token is required (the ?token= of the printed URL)."}, status_code=403)
-            try:
-                return await fn(request)
-            except ArdemoError as exc:
-                return JSONResponse({"error": str(exc)}, status_code=400)
+    return [Route("/robot/fetch.urdf", urdf), Route("/robot/meshes/{name}", mesh)]
 
-        return endpoint
+
+def api_routes(state: SessionHost, guard: Guard) -> list[BaseRoute]:
+    """``/api/health``, ``/api/state``, ``/api/episodes``, ``POST /api/record``."""
 
     async def health(request: Request) -> Response:
         return JSONResponse({"ok": True, "protocol": P.PROTOCOL_VERSION, "task": state.config.task})
 
     async def api_state(request: Request) -> Response:
-        return JSONResponse(state.snapshot())
+        return json_response(state.snapshot())
 
     async def api_episodes(request: Request) -> Response:
         eps = await state.run(state.episodes)
-        return JSONResponse({"episodes": eps, "episodes_version": state.episodes_version})
+        return json_response({"episodes": eps, "episodes_version": state.episodes_version})
 
     async def api_record(request: Request) -> Response:
         try:
-            body = await request.json()
-        except ValueError:
+            body = json.loads(await request.body())
+        except (json.JSONDecodeError, UnicodeDecodeError):
             return JSONResponse({"error": "the body must be JSON: {\"action\": \"start\"|\"stop\"|\"discard\"}."}, status_code=400)
         if not isinstance(body, dict):
             return JSONResponse({"error": "the body must be a JSON object."}, status_code=400)
         try:
             msg = P.parse_message({"type": "record", **body})
-        except P.ProtocolError as exc:
-            return JSONResponse({"error": str(exc)}, status_code=400)
-        client = state.find_headset(msg.session)
-        return JSONResponse(await state.record(client, msg.action, by="console"))
+            client = state.find_headset(msg.session)
+            return json_response(await state.record(client, msg.action, by="console"))
+        except ArdemoError as exc:
+            return api_error(exc)
 
-    # -- the WebSocket ---------------------------------------------------------------------------
+    return [
+        Route("/api/health", health),
+        Route("/api/state", guard.http(api_state)),
+        Route("/api/episodes", guard.http(api_episodes)),
+        Route("/api/record", guard.http(api_record, mutating=True), methods=["POST"]),
+    ]
+
+
+def ws_routes(state: SessionHost, guard: Guard) -> list[BaseRoute]:
+    """``/ws``: the session protocol of headsets and consoles (``docs/protocol.md``)."""
+
     async def ws_endpoint(ws: WebSocket) -> None:
-        if not state.authorized(_token_of(ws)):
+        refusal = guard.check(ws)
+        if refusal is not None:
+            log.info("WebSocket refused (%d): %s", refusal.status, refusal.message)
             await ws.close(code=P.CLOSE_POLICY)  # before accept: the server answers HTTP 403
             return
         await ws.accept()
@@ -210,17 +278,17 @@ def create_app(state: ServerState) -> Starlette:
                 except P.ProtocolError as exc:
                     client.errors += 1
                     reply = P.error_json(exc)
-                except WorkerDied as exc:  # its session is gone: this connection cannot go on
+                except SessionLost as exc:  # its worker died: this connection cannot go on
                     await conn.send(P.error_json(str(exc), code="session_lost"))
                     await conn.close(1011, "capture worker died")
                     return
+                except CaptureFailed as exc:  # the solver raised on this frame: answer it, go on
+                    client.errors += 1
+                    reply = P.error_json(str(exc), code="capture_error", seq=getattr(msg, "seq", None))
                 except ArdemoError as exc:
                     client.errors += 1
                     code = "record_error" if isinstance(msg, P.RecordMsg) else "capture_error"
                     reply = P.error_json(str(exc), code=code, seq=getattr(msg, "seq", None))
-                except ValueError as exc:  # e.g. a degenerate target the IK refuses
-                    client.errors += 1
-                    reply = P.error_json(f"the frame could not be processed: {exc}", code="capture_error", seq=getattr(msg, "seq", None))
                 if not await conn.send(reply):
                     return
         except WebSocketDisconnect:
@@ -236,7 +304,12 @@ def create_app(state: ServerState) -> Starlette:
 
         async def push() -> None:
             while not conn.closed:
-                if not await conn.send(state.snapshot()):
+                try:
+                    snap = state.snapshot()
+                except Exception:  # noqa: BLE001 - a failed snapshot skips one update, never ends them
+                    log.exception("console state snapshot failed; the next one is tried in %.2f s", period)
+                    snap = None
+                if snap is not None and not await conn.send(snap):
                     return
                 await asyncio.sleep(period)
 
@@ -273,25 +346,39 @@ def create_app(state: ServerState) -> Starlette:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await pusher
 
+    return [WebSocketRoute("/ws", ws_endpoint)]
+
+
+ROUTE_GROUPS: list[RouteGroup] = [page_routes, robot_routes, api_routes, ws_routes]
+"""Every route group of the app, mounted in this order (add a group here to extend the app)."""
+
+
+def allowed_hosts(config: Any) -> list[str]:
+    """Host names the server answers for: its bound address, loopback names, and when bound to
+    all interfaces the machine's LAN addresses and host name."""
+    import socket
+
+    from .tls import local_addresses
+
+    hosts = [config.host]
+    if config.host in ("0.0.0.0", "::", ""):
+        hosts += local_addresses()
+        name = socket.gethostname()
+        hosts += [name, f"{name}.local"]
+    return hosts
+
+
+def create_app(state: SessionHost, groups: Sequence[RouteGroup] | None = None) -> Starlette:
+    """The Starlette app of one server process (all state lives in ``state``): the route groups
+    (default :data:`ROUTE_GROUPS`) behind one :class:`~.guard.Guard`."""
+    guard = Guard(allowed_hosts(state.config), state.token)
+    routes = [r for group in (ROUTE_GROUPS if groups is None else groups) for r in group(state, guard)]
+
     @contextlib.asynccontextmanager
     async def lifespan(app: Starlette):
         yield
         await state.close_all()
 
-    vendor = [Mount(f"/vendor/{p}", app=StaticFiles(directory=NODE_MODULES / p, check_dir=False), name=f"vendor-{p}") for p in VENDOR_PACKAGES]
-    routes = [
-        Route("/", index),
-        Route("/headset", page("headset.html")),
-        Route("/console", page("console.html")),
-        Route("/robot/fetch.urdf", urdf),
-        Route("/robot/meshes/{name}", mesh),
-        Route("/api/health", health),
-        Route("/api/state", guarded(api_state)),
-        Route("/api/episodes", guarded(api_episodes)),
-        Route("/api/record", guarded(api_record), methods=["POST"]),
-        WebSocketRoute("/ws", ws_endpoint),
-        Mount("/js", app=StaticFiles(directory=WEB_DIR / "js"), name="js"),
-        Mount("/css", app=StaticFiles(directory=WEB_DIR / "css"), name="css"),
-        *vendor,
-    ]
-    return Starlette(routes=routes, lifespan=lifespan)
+    app = Starlette(routes=routes, lifespan=lifespan, middleware=[Middleware(HostCheck, guard=guard)])
+    app.state.guard = guard
+    return app

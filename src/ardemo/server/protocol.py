@@ -313,10 +313,13 @@ def _list(a: Any) -> list:
     return np.asarray(a, dtype=np.float64).ravel().tolist()
 
 
-def pose_json(pos: Any, quat_wxyz: Any) -> dict[str, list[float]]:
+def pose_json(pos: Any, quat_wxyz: Any) -> dict[str, list[float | None]]:
     """A base-frame pose for the wire: position (m) and orientation **x, y, z, w** (converted
-    here from ardemo's w-first order)."""
-    return {"position": _list(pos), "orientation": _list(quat_to_xyzw(np.asarray(quat_wxyz, dtype=np.float64)))}
+    here from ardemo's w-first order); unknown (NaN) components are null."""
+    return {
+        "position": jsonable(_list(pos)),
+        "orientation": jsonable(_list(quat_to_xyzw(np.asarray(quat_wxyz, dtype=np.float64)))),
+    }
 
 
 def matrix_json(T: Any) -> list[list[float]]:
@@ -325,7 +328,7 @@ def matrix_json(T: Any) -> list[list[float]]:
     return [[float(x) for x in row] for row in T]
 
 
-def finite_or_none(x: float) -> float | None:
+def finite_or_none(x: float | None) -> float | None:
     """JSON has no NaN: unknown values travel as null."""
     return float(x) if x is not None and math.isfinite(x) else None
 
@@ -351,6 +354,68 @@ def pinch_midpoint(frame: HandFrame) -> NDArray[np.float64] | None:
     return p if np.all(np.isfinite(p)) else None
 
 
+def jsonable(obj: Any) -> Any:
+    """``obj`` with numpy values as plain numbers/lists and every NaN or infinity as ``None``
+    (JSON has no NaN: an unknown value travels as null, everywhere)."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
 def dumps(obj: dict[str, Any]) -> str:
-    """Compact JSON text (NaN is not allowed on the wire)."""
-    return json.dumps(obj, separators=(",", ":"), allow_nan=False)
+    """Compact JSON text; any NaN/infinity (or numpy value) that slipped in is sent as null."""
+    try:
+        return json.dumps(obj, separators=(",", ":"), allow_nan=False)
+    except (ValueError, TypeError):  # a non-finite float or a numpy scalar: clean the whole object
+        return json.dumps(jsonable(obj), separators=(",", ":"), allow_nan=False)
+
+
+def scene_json(scene: dict[str, Any] | None) -> dict[str, Any]:
+    """Scene arrays (base frame, m) as JSON lists; ``*_quat`` entries are converted from ardemo's
+    w-first order to x, y, z, w like every quaternion on the wire."""
+    out: dict[str, Any] = {}
+    for k, v in (scene or {}).items():
+        a = np.asarray(v, dtype=np.float64)
+        if k.endswith("quat") and a.shape == (4,):
+            a = quat_to_xyzw(a)
+        out[k] = jsonable(a)
+    return out
+
+
+def feedback_json(fb: Any, seq: int | None = None, episode: str | None = None, server_ms: float | None = None) -> dict[str, Any]:
+    """The one encoding of a :class:`~ardemo.capture.session.Feedback` (headset replies, the
+    console's live view, ROS-TCP client summaries): poses in the robot base frame with x, y, z, w
+    quaternions, unknown numbers as null."""
+    out = {
+        "type": "feedback",
+        "seq": seq,
+        "t": finite_or_none(fb.t),
+        "joints": [float(x) for x in fb.joints],
+        "target": pose_json(fb.target_pos, fb.target_quat),
+        "achieved": pose_json(fb.achieved_pos, fb.achieved_quat),
+        "gripper": int(fb.gripper),
+        "pinch": finite_or_none(fb.pinch),
+        "tracked": bool(fb.tracked),
+        "reachable": bool(fb.reachable),
+        "warning": bool(fb.reason),
+        "reason": fb.reason,
+        "pos_error": finite_or_none(fb.pos_error),
+        "rot_error": finite_or_none(fb.rot_error),
+        "at_limit": bool(fb.at_limit),
+        "recording": bool(fb.recording),
+        "sample": fb.sample_index,
+        "episode": episode,
+    }
+    if server_ms is not None:
+        out["server_ms"] = round(server_ms, 3)
+    return out

@@ -23,7 +23,7 @@ import uvicorn
 from ..errors import ArdemoError
 from .app import create_app, missing_vendor_packages
 from .config import ServeConfig
-from .hub import ServerState
+from .host import SessionHost
 from .tls import Certificate, ensure_certificate, local_addresses
 
 log = logging.getLogger("ardemo.server")
@@ -139,7 +139,7 @@ class LiveServer:
 
     def __init__(self, config: ServeConfig) -> None:
         self.config = config
-        self.state = ServerState(config)
+        self.state = SessionHost(config)
         self.app = create_app(self.state)
         self.certificate: Certificate | None = None
         try:
@@ -163,21 +163,13 @@ class LiveServer:
     def _make_ros(self):
         if self.config.ros_tcp_port is None:
             return None
-        from .rostcp import RosTcpServer, capture_session_factory
+        from .rostcp import RosTcpServer
 
-        factory = capture_session_factory(
-            self.config.task,
-            dataset=self.state.dataset,
-            operator=self.config.operator,
-            calibration=self.state.calibration,
-            scene=self.state.scene or None,
-        )
         return RosTcpServer(
             host=self.config.ros_host or self.config.host,
             port=self.config.ros_tcp_port,
-            session_factory=factory,
-            allow=["localhost", *self.config.ros_allow],  # loopback always; --ros-allow adds addresses beyond it
-            ik_in_thread=not self.state.inline,  # same policy as the headsets' frames
+            session_host=self.state,
+            allow=list(self.config.ros_allow) or None,  # exactly these addresses; none given = loopback only
         )
 
     def _info(self) -> ServerInfo:
@@ -238,7 +230,6 @@ class LiveServer:
                 loop.add_signal_handler(sig, on_signal)
         self._uvicorn = server
         self.ros = self._make_ros()
-        self.state.ros_server = self.ros
         workers = None
         try:
             if c.ik_processes > 0:
@@ -250,6 +241,7 @@ class LiveServer:
                 self.state.workers = workers
             if self.ros is not None:
                 await self.ros.start()
+                self.state.ros_port = self.ros.port
             self.info = self._info()
             serve_task = asyncio.create_task(server.serve(sockets=[self.sock]))
             while not server.started and not serve_task.done():

@@ -29,8 +29,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .. import errors as _errors
 from ..errors import ArdemoError
+from .errors import CaptureFailed, ServerError, SessionLost
+from .sessions import SessionSpec, trim_memory
 
 log = logging.getLogger("ardemo.server")
 
@@ -47,21 +48,35 @@ class SessionStatus:
     calibration: Any  # hands.calibration.Calibration
 
 
-class WorkerDied(ArdemoError):
-    """A worker process exited; its sessions are gone (their takes are recovered as incomplete)."""
+WorkerDied = SessionLost
+"""A worker process exited; its sessions are gone (their takes are recovered as incomplete)."""
 
 
 def _status(session: Any) -> SessionStatus:
     return SessionStatus(bool(session.recording), session.current_episode_id, session.calibration)
 
 
+def _portable(exc: BaseException) -> BaseException:
+    """The exception itself when it survives pickling (every ardemo error does), else a
+    CaptureFailed naming it: the event loop re-raises the same type the worker raised."""
+    if isinstance(exc, ArdemoError):
+        try:
+            pickle.loads(pickle.dumps(exc))
+            return exc
+        except Exception:  # noqa: BLE001 - an unpicklable attribute: keep class name and message
+            pass
+    return CaptureFailed(f"a capture worker failed: {type(exc).__name__}: {exc}")
+
+
 def worker_main(conn: Any, dataset: str) -> None:  # pragma: no cover - runs in a child process
-    """The worker loop: build sessions, step frames, control takes; answers each request."""
-    from ..capture.session import CaptureSession
+    """The worker loop: build sessions, step frames and goals, control takes; answers each request
+    with ``(req, True, result)`` or ``(req, False, exception)`` (the exception keeps its type)."""
     from ..dataset import Dataset
+    from .sessions import SessionFactory, guarded
 
     ds = Dataset.open_or_create(Path(dataset))
-    sessions: dict[str, CaptureSession] = {}
+    factory = SessionFactory(ds)
+    sessions: dict[str, Any] = {}
     conn.send((READY, True, os.getpid()))
     try:
         while True:
@@ -74,35 +89,34 @@ def worker_main(conn: Any, dataset: str) -> None:  # pragma: no cover - runs in 
             req, sid, op, args = msg
             try:
                 if op == "create":
-                    s = CaptureSession(dataset=ds, **args[0])
+                    s = factory.build(args[0])
                     sessions[sid] = s
                     out: Any = _status(s)
                 else:
                     s = sessions[sid]
                     if op == "step":
-                        out = (s.step(args[0]), _status(s))
+                        out = (guarded(s.step, args[0]), _status(s))
+                    elif op == "step_ee":
+                        out = (guarded(s.step_ee, *args), _status(s))
                     elif op == "start":
-                        out = (s.start_recording(), _status(s))
+                        out = (guarded(s.start_recording), _status(s))
                     elif op == "stop":
-                        out = (s.stop_recording(complete=args[0]), _status(s))
+                        out = (guarded(s.stop_recording, args[0]), _status(s))
                     elif op == "discard":
-                        out = (s.discard(), _status(s))
+                        out = (guarded(s.discard), _status(s))
                     elif op == "set_calibration":
-                        s.set_calibration(args[0])
+                        guarded(s.set_calibration, args[0])
                         out = (None, _status(s))
                     elif op == "close":
-                        s.close()
                         sessions.pop(sid, None)
+                        factory.release(s)
+                        trim_memory()
                         out = (None, None)
                     else:
-                        raise ArdemoError(f"unknown worker operation {op!r}.")
+                        raise ServerError(f"unknown worker operation {op!r}.")
                 conn.send((req, True, out))
-            except ArdemoError as exc:
-                conn.send((req, False, ("ardemo", type(exc).__name__, str(exc))))
-            except ValueError as exc:
-                conn.send((req, False, ("value", "ValueError", str(exc))))
-            except Exception as exc:  # noqa: BLE001 - reported, the worker goes on
-                conn.send((req, False, ("internal", type(exc).__name__, repr(exc))))
+            except Exception as exc:  # noqa: BLE001 - sent to the caller with its type; the worker goes on
+                conn.send((req, False, _portable(exc)))
     finally:
         for s in list(sessions.values()):
             try:
@@ -110,15 +124,6 @@ def worker_main(conn: Any, dataset: str) -> None:  # pragma: no cover - runs in 
             except Exception:  # noqa: BLE001
                 pass
         ds.close()
-
-
-def _raise(kind: str, name: str, message: str) -> None:
-    if kind == "ardemo":
-        cls = getattr(_errors, name, None)
-        raise (cls if isinstance(cls, type) and issubclass(cls, ArdemoError) else ArdemoError)(message)
-    if kind == "value":
-        raise ValueError(message)
-    raise ArdemoError(f"a capture worker failed: {name}: {message}")
 
 
 class _Worker:
@@ -138,7 +143,7 @@ class SessionWorkers:
 
     def __init__(self, n: int, dataset: Path) -> None:
         if n < 1:
-            raise ValueError("SessionWorkers needs at least one process")
+            raise ServerError("SessionWorkers needs at least one process.")
         self.n = int(n)
         self.dataset = Path(dataset)
         self.workers: list[_Worker] = []
@@ -183,10 +188,7 @@ class SessionWorkers:
                 if ok:
                     fut.set_result(payload)
                 else:
-                    try:
-                        _raise(*payload)
-                    except Exception as exc:  # noqa: BLE001 - handed to the caller
-                        fut.set_exception(exc)
+                    fut.set_exception(payload)
         except (asyncio.IncompleteReadError, ConnectionError, OSError):
             pass
         except asyncio.CancelledError:
@@ -258,9 +260,9 @@ class RemoteSession:
         self._status = status
 
     @classmethod
-    async def open(cls, workers: SessionWorkers, sid: str, **kwargs: Any) -> "RemoteSession":
+    async def open(cls, workers: SessionWorkers, sid: str, spec: SessionSpec) -> "RemoteSession":
         w = workers.assign()
-        status = await workers.call(w, sid, "create", kwargs)
+        status = await workers.call(w, sid, "create", spec)
         w.sessions.add(sid)
         return cls(workers, w, sid, status)
 
@@ -286,8 +288,11 @@ class RemoteSession:
             self._status = status
         return out
 
-    async def step(self, frame: Any, first: bool = False) -> Any:
+    async def step(self, frame: Any) -> Any:
         return await self._call("step", frame)
+
+    async def step_ee(self, t: float, pos: Any, quat: Any, gripper: int | None = None) -> Any:
+        return await self._call("step_ee", t, pos, quat, gripper, True)
 
     async def start_recording(self) -> str:
         return await self._call("start")

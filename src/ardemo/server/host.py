@@ -1,13 +1,14 @@
-"""Server state: the dataset, the calibration, the connected headsets and consoles.
+"""The session host: every capture session of a server process and the one registry of its clients.
 
-One :class:`ServerState` per server process. Each headset connection owns one
-:class:`~ardemo.capture.session.CaptureSession` (its own IK warm start and its own take), so two
-headsets record into one dataset at once without touching each other's state. A connection
-awaits each frame's answer before it reads its next message, which keeps every session's frames
-in order. Streamed frames run on the event loop by default (see :meth:`LocalSession.step` for
-why); the cold first IK solve of a session, session construction and all take control (file
-creation, finalization) run on a small thread pool so they never hold up other sessions. With
-``ServeConfig.ik_processes`` the sessions live in worker processes instead (``workers.py``).
+One :class:`SessionHost` per server process. The transports are thin: the WebXR WebSocket app
+(``app.py``) and the Unity ROS-TCP endpoint (``rostcp/``) parse their wire format, then ask the
+host to open a session, step a frame or goal, control a take, or calibrate, and encode the answer
+(``protocol.py`` for the WebSocket). Sessions come from one :class:`~.sessions.SessionFactory`,
+in this process (:class:`~.sessions.LocalSession`) or in worker processes
+(:class:`~.workers.RemoteSession`), behind one async interface; take control and session
+construction never run on the event loop. Each headset connection owns one session (its own IK
+warm start and its own take), so several headsets and Unity clients record into one dataset at
+once without touching each other's state.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ..capture.session import CaptureSession, Feedback
+from ..capture.session import Feedback
 from ..dataset import Dataset
 from ..errors import ArdemoError
 from ..hands.calibration import Calibration, default_headset_calibration
@@ -33,106 +34,34 @@ from ..robot.fetch import ARM_JOINTS, HOME_JOINTS
 from ..robot.urdf import GRIP_LINK
 from . import protocol as P
 from .config import ServeConfig
+from .errors import CalibrationRejected, NoSuchClient, RecordError
+from .sessions import LocalSession, SessionFactory, SessionSpec, trim_memory
 
 log = logging.getLogger("ardemo.server")
 
 WARN_IK_ERROR = 0.01
 """m: the headset shows a warning above this IK residual (the session's reason says why)."""
+MAX_CALIBRATION_TRANSLATION_M = P.MAX_POSITION_M
+"""m: a calibration that puts the headset origin farther than this from the robot is refused."""
+TRIM_AFTER_S = 1.0
+"""s: memory is handed back to the system at most this often, after clients leave."""
 
 
 def load_calibration(config: ServeConfig) -> Calibration:
     """The calibration file of the config, or the documented default headset alignment."""
-    if config.calibration is not None:
-        return Calibration.load(config.calibration)
-    return default_headset_calibration()
+    cal = Calibration.load(config.calibration) if config.calibration is not None else default_headset_calibration()
+    check_calibration(cal)
+    return cal
 
 
-def scene_json(scene: dict[str, Any] | None) -> dict[str, Any]:
-    """Scene arrays (base frame, m; block_quat w-first) as JSON lists; ``block_quat`` is sent
-    x, y, z, w like every quaternion on the wire."""
-    out: dict[str, Any] = {}
-    for k, v in (scene or {}).items():
-        a = np.asarray(v, dtype=np.float64)
-        if k.endswith("quat") and a.shape == (4,):
-            a = np.concatenate([a[1:], a[:1]])  # w, x, y, z -> x, y, z, w (wire order)
-        out[k] = a.tolist()
-    return out
-
-
-class Connection:
-    """A WebSocket with a send lock (the reply path and the console pushes share it)."""
-
-    def __init__(self, websocket: Any) -> None:
-        self.websocket = websocket
-        self._lock = asyncio.Lock()
-        self.closed = False
-
-    async def send(self, obj: dict[str, Any]) -> bool:
-        """Send one message; False if the socket is gone (never raises for a closed peer)."""
-        if self.closed:
-            return False
-        try:
-            async with self._lock:
-                await self.websocket.send_text(P.dumps(obj))
-            return True
-        except Exception:  # the peer went away mid-send
-            self.closed = True
-            return False
-
-    async def close(self, code: int, reason: str = "") -> None:
-        if self.closed:
-            return
-        self.closed = True
-        try:
-            await self.websocket.close(code=code, reason=reason.encode()[:120].decode(errors="ignore"))
-        except Exception:
-            pass
-
-
-class LocalSession:
-    """A CaptureSession in this process, behind the same async interface as
-    :class:`~ardemo.server.workers.RemoteSession` (a session in a worker process)."""
-
-    def __init__(self, state: "ServerState", session: CaptureSession) -> None:
-        self._state = state
-        self.session = session
-
-    @property
-    def recording(self) -> bool:
-        return self.session.recording
-
-    @property
-    def current_episode_id(self) -> str | None:
-        return self.session.current_episode_id
-
-    @property
-    def calibration(self) -> Calibration:
-        return self.session.calibration
-
-    async def step(self, frame: HandFrame, first: bool = False) -> Feedback:
-        """``ik_workers=0`` (default): on the event loop, except a session's first frame, whose
-        IK solves from scratch (~0.1 s) and goes to the pool so other sessions are not held up.
-        A streamed frame costs ~1 ms of pure-Python/numpy work, which threads cannot run in
-        parallel (the GIL) and which costs ~0.5 ms more per frame through a pool (measured with
-        ``bench/live_load.py``). ``ik_workers=N``: every frame on the N-thread pool."""
-        if self._state.inline and not first:
-            return self.session.step(frame)
-        return await self._state.run(self.session.step, frame)
-
-    async def start_recording(self) -> str:
-        return await self._state.run(self.session.start_recording)
-
-    async def stop_recording(self, complete: bool = True) -> str | None:
-        return await self._state.run(self.session.stop_recording, complete)
-
-    async def discard(self) -> str | None:
-        return await self._state.run(self.session.discard)
-
-    async def set_calibration(self, calibration: Calibration) -> None:
-        await self._state.run(self.session.set_calibration, calibration)
-
-    async def close(self) -> None:
-        await self._state.run(self.session.close)
+def check_calibration(cal: Calibration) -> Calibration:
+    """Refuse a calibration that is rigid but implausible (translation beyond 100 m)."""
+    t = np.asarray(cal.T_base_headset)[:3, 3]
+    if not np.all(np.isfinite(t)) or np.any(np.abs(t) > MAX_CALIBRATION_TRANSLATION_M):
+        raise CalibrationRejected(
+            f"the calibration puts the headset more than {MAX_CALIBRATION_TRANSLATION_M:g} m from the robot; it was not applied."
+        )
+    return cal
 
 
 @dataclass
@@ -142,8 +71,8 @@ class HeadsetClient:
     id: str
     device: str
     app: str
-    session: Any  # LocalSession | workers.RemoteSession
-    conn: Connection
+    session: Any  # sessions.LocalSession | workers.RemoteSession
+    conn: Any  # app.Connection
     peer: str = ""
     connected_at: float = field(default_factory=time.time)
     frames: int = 0
@@ -167,7 +96,7 @@ class HeadsetClient:
         return float(sum(1 for t in self.recv_times if now - t <= 1.0))
 
 
-class ServerState:
+class SessionHost:
     """Everything one server process shares between its connections (no globals)."""
 
     def __init__(self, config: ServeConfig, dataset: Dataset | None = None) -> None:
@@ -187,9 +116,12 @@ class ServerState:
             self.token = None
         self.inline = int(config.ik_workers) <= 0
         self.executor = ThreadPoolExecutor(max(2, int(config.ik_workers)), thread_name_prefix="ardemo-work")
+        self.factory = SessionFactory(self.dataset)
         self.headsets: dict[str, HeadsetClient] = {}
-        self.consoles: set[Connection] = set()
-        self.ros_server: Any = None
+        self.consoles: set[Any] = set()
+        self.ros_clients: dict[int, Any] = {}
+        """ROS-TCP connections (``rostcp.RosTcpClient``), registered by the ROS-TCP transport."""
+        self.ros_port: int | None = None
         self.workers: Any = None
         """workers.SessionWorkers when ``ik_processes > 0`` (set by the runner)."""
         self.started = time.time()
@@ -197,6 +129,7 @@ class ServerState:
         self.takes: list[str] = []
         self.closed = False
         self._counter = 0
+        self._last_trim = 0.0
 
     # -- helpers ---------------------------------------------------------------------------------
     def authorized(self, token: str | None) -> bool:
@@ -206,16 +139,16 @@ class ServerState:
         return token is not None and secrets.compare_digest(str(token), self.token)
 
     async def run(self, fn: Callable[..., Any], *args: Any) -> Any:
-        """Run blocking work (IK, file writes) on the pool, off the event loop."""
+        """Run blocking work (file reads and writes) on the pool, off the event loop."""
         return await asyncio.get_running_loop().run_in_executor(self.executor, fn, *args)
 
     def new_id(self, prefix: str) -> str:
         self._counter += 1
         return f"{prefix}{self._counter}-{secrets.token_hex(2)}"
 
-    def session_kwargs(self, device: str, source: str = "webxr") -> dict[str, Any]:
-        """CaptureSession arguments of a new client (the dataset is added where it is built)."""
-        return dict(
+    def spec(self, device: str, source: str = "webxr") -> SessionSpec:
+        """What a new client's session records as."""
+        return SessionSpec(
             task=self.config.task,
             source=source,
             device=device,
@@ -224,16 +157,30 @@ class ServerState:
             scene=self.scene or None,
         )
 
-    async def open_session(self, client_id: str, device: str) -> Any:
-        """A capture session for one headset: in a worker process when the server has them,
-        else in this process (built on the pool: the IK model takes ~0.2 s)."""
-        kwargs = self.session_kwargs(device)
+    async def open_session(self, client_id: str, device: str, source: str = "webxr") -> Any:
+        """A capture session for one client (a headset, a ROS-TCP connection, a synthetic source):
+        in a worker process when the server has them, else in this process; built off the loop."""
+        spec = self.spec(device, source)
         if self.workers is not None:
             from .workers import RemoteSession
 
-            return await RemoteSession.open(self.workers, client_id, **kwargs)
-        session = await self.run(lambda: CaptureSession(dataset=self.dataset, **kwargs))
-        return LocalSession(self, session)
+            return await RemoteSession.open(self.workers, client_id, spec)
+        return await LocalSession.open(self.factory, spec, self.executor, inline=self.inline)
+
+    async def close_session(self, session: Any) -> None:
+        """Close a session (an open take is kept, marked incomplete) and return freed memory."""
+        try:
+            await session.close()
+        finally:
+            await self.trim()
+
+    async def trim(self) -> None:
+        """Hand the freed heap back to the system (at most every TRIM_AFTER_S), off the loop."""
+        now = time.monotonic()
+        if now - self._last_trim < TRIM_AFTER_S:
+            return
+        self._last_trim = now
+        await self.run(trim_memory)
 
     def robot_json(self) -> dict[str, Any]:
         return {"urdf": "/robot/fetch.urdf", "joint_names": list(ARM_JOINTS), "home": HOME_JOINTS.tolist(), "grip_link": GRIP_LINK}
@@ -247,7 +194,7 @@ class ServerState:
             "client": kind,
             "task": self.config.task,
             "operator": self.config.operator,
-            "scene": scene_json(self.scene),
+            "scene": P.scene_json(self.scene),
             "calibration": P.matrix_json(cal.T_base_headset),
             "calibration_method": cal.method,
             "calibration_points": self.calibration_points.tolist(),
@@ -259,31 +206,9 @@ class ServerState:
         }
 
     # -- per-frame -------------------------------------------------------------------------------
-    def feedback_json(self, client: HeadsetClient, seq: int, fb: Feedback, server_ms: float) -> dict[str, Any]:
-        return {
-            "type": "feedback",
-            "seq": seq,
-            "t": fb.t,
-            "joints": [float(x) for x in fb.joints],
-            "target": P.pose_json(fb.target_pos, fb.target_quat),
-            "achieved": P.pose_json(fb.achieved_pos, fb.achieved_quat),
-            "gripper": int(fb.gripper),
-            "pinch": P.finite_or_none(fb.pinch),
-            "tracked": bool(fb.tracked),
-            "reachable": bool(fb.reachable),
-            "warning": bool(fb.reason),
-            "reason": fb.reason,
-            "pos_error": float(fb.pos_error),
-            "rot_error": float(fb.rot_error),
-            "at_limit": bool(fb.at_limit),
-            "recording": bool(fb.recording),
-            "sample": fb.sample_index,
-            "episode": client.session.current_episode_id,
-            "server_ms": round(server_ms, 3),
-        }
-
     async def handle_frame(self, client: HeadsetClient, msg: P.FrameMsg, t_recv: float) -> dict[str, Any]:
-        """Retarget + IK (+ record) one frame through the client's session; returns the reply."""
+        """Retarget + IK (+ record) one frame through the client's session; returns the reply.
+        Raises CaptureFailed (answered ``capture_error``) when the solver fails."""
         client.frames += 1
         client.last_seq = msg.seq
         client.recv_times.append(time.monotonic())
@@ -292,50 +217,67 @@ class ServerState:
         client.last_frame_tracked = msg.frame.tracked
         if msg.frame.tracked:
             client.last_tracked = msg.frame
-        fb = await client.session.step(msg.frame, first=client.frames == 1)
+        fb = await client.session.step(msg.frame)
         client.last_feedback = fb
         ms = (time.perf_counter() - t_recv) * 1000.0
         client.server_ms = ms
         client.server_ms_avg = ms if not np.isfinite(client.server_ms_avg) else 0.9 * client.server_ms_avg + 0.1 * ms
         client.replies += 1
-        return self.feedback_json(client, msg.seq, fb, ms)
+        return P.feedback_json(fb, msg.seq, client.session.current_episode_id, ms)
 
     # -- record control ----------------------------------------------------------------------------
-    async def _record(self, client: HeadsetClient, action: str) -> dict[str, Any]:
-        s = client.session
+    async def _record(self, s: Any, action: str) -> dict[str, Any]:
         if action == "start":
             if s.recording:
-                raise ArdemoError(f"a take is already recording ({s.current_episode_id}); stop it first.")
+                raise RecordError(f"a take is already recording ({s.current_episode_id}); stop it first.")
             eid = await s.start_recording()
-            return {"recording": True, "episode": eid, "last_episode": client.last_episode}
+            return {"recording": True, "episode": eid, "saved": False, "complete": False}
         if action == "stop":
             if not s.recording:
-                raise ArdemoError("no take is recording.")
+                raise RecordError("no take is recording.")
             eid = await s.stop_recording(complete=True)
-            return {"recording": False, "episode": None, "last_episode": eid, "saved": eid is not None, "complete": True}
+            return {"recording": False, "episode": None, "last_episode": eid, "saved": eid is not None, "complete": eid is not None}
         if action == "discard":
             if not s.recording:
-                raise ArdemoError("no take is recording.")
+                raise RecordError("no take is recording.")
             eid = await s.discard()
             return {"recording": False, "episode": None, "last_episode": eid, "saved": eid is not None, "complete": False}
-        raise ArdemoError(f"unknown record action {action!r}.")
+        raise RecordError(f"unknown record action {action!r}.")
 
-    async def record(self, client: HeadsetClient, action: str, by: str) -> dict[str, Any]:
-        """Start / stop / discard the client's take; tells the headset; returns ``record_state``."""
-        res = await self._record(client, action)
-        eid = res.get("last_episode")
-        if action in ("stop", "discard") and eid:
+    def _saved(self, client: Any, eid: str | None) -> None:
+        if eid:
             client.last_episode = eid
             client.takes.append(eid)
             self.takes.append(eid)
+        self.episodes_version += 1
+
+    async def record_session(self, client: Any, action: str) -> dict[str, Any]:
+        """Start / stop / discard the take of any client with ``session``, ``takes`` and
+        ``last_episode`` (a headset or a ROS-TCP connection); returns the record_state fields."""
+        res = await self._record(client.session, action)
+        if action == "start":
+            res["last_episode"] = client.last_episode
             self.episodes_version += 1
-        elif action == "start":
-            self.episodes_version += 1
+        else:
+            self._saved(client, res.get("last_episode"))
+        return res
+
+    async def record(self, client: HeadsetClient, action: str, by: str) -> dict[str, Any]:
+        """Start / stop / discard the headset's take; tells the headset; returns ``record_state``."""
+        res = await self.record_session(client, action)
         out = {"type": "record_state", "session": client.id, "action": action, "by": by, **res}
         await client.conn.send(out)
         return out
 
     # -- calibration -----------------------------------------------------------------------------
+    async def _apply_calibration(self, client: HeadsetClient, make: Callable[[], Calibration]) -> Calibration:
+        try:
+            new = check_calibration(make())
+            await client.session.set_calibration(new)
+        except ArdemoError as exc:
+            raise P.ProtocolError(str(exc), code="calibration_error") from None
+        return new
+
     async def calibrate(self, client: HeadsetClient, msg: P.CalibrationMsg) -> dict[str, Any]:
         """The calibration walk-through: begin, capture a pinched point, solve (and apply), cancel;
         or set a known matrix (the page re-applies its calibration after a reconnect)."""
@@ -351,11 +293,7 @@ class ServerState:
                 "points": [{"index": i, "base": pts[i].tolist(), "headset": predicted[i].tolist()} for i in range(len(pts))],
             }
         if msg.action == "set":
-            try:
-                new = Calibration.from_matrix(msg.matrix, method="manual")
-                await client.session.set_calibration(new)
-            except ArdemoError as exc:
-                raise P.ProtocolError(str(exc), code="calibration_error") from None
+            new = await self._apply_calibration(client, lambda: Calibration.from_matrix(msg.matrix, method="manual"))
             return {"type": "calibration", "state": "set", "matrix": P.matrix_json(new.T_base_headset)}
         if msg.action == "cancel":
             client.calib_points = {}
@@ -374,20 +312,14 @@ class ServerState:
         if len(idx) < 3:
             raise P.ProtocolError(f"calibration needs at least 3 captured points, got {len(idx)}.", code="calibration_error")
         H = np.array([client.calib_points[i] for i in idx])
-        B = pts[idx]
-
-        try:
-            new = Calibration.from_points(H, B)
-            await client.session.set_calibration(new)
-        except ArdemoError as exc:
-            raise P.ProtocolError(str(exc), code="calibration_error") from None
+        new = await self._apply_calibration(client, lambda: Calibration.from_points(H, pts[idx]))
         client.calib_points = {}
         return {
             "type": "calibration",
             "state": "solved",
             "n_points": new.n_points,
-            "residual_rms": new.residual_rms,
-            "residual_max": new.residual_max,
+            "residual_rms": P.finite_or_none(new.residual_rms),
+            "residual_max": P.finite_or_none(new.residual_max),
             "residuals": new.residuals.tolist(),
             "matrix": P.matrix_json(new.T_base_headset),
         }
@@ -399,17 +331,23 @@ class ServerState:
     def remove_headset(self, client: HeadsetClient) -> None:
         self.headsets.pop(client.id, None)
 
+    def add_ros_client(self, client: Any) -> None:
+        self.ros_clients[client.id] = client
+
+    def remove_ros_client(self, client: Any) -> None:
+        self.ros_clients.pop(client.id, None)
+
     def find_headset(self, session_id: str | None) -> HeadsetClient:
         """The headset ``session_id``, or the only connected one when None."""
         if session_id is None:
             if len(self.headsets) == 1:
                 return next(iter(self.headsets.values()))
             if not self.headsets:
-                raise ArdemoError("no headset is connected.")
-            raise ArdemoError(f"{len(self.headsets)} headsets are connected; name the session to control.")
+                raise NoSuchClient("no headset is connected.")
+            raise NoSuchClient(f"{len(self.headsets)} headsets are connected; name the session to control.")
         client = self.headsets.get(session_id)
         if client is None:
-            raise ArdemoError(f"no connected headset has session id {session_id!r}.")
+            raise NoSuchClient(f"no connected headset has session id {session_id!r}.")
         return client
 
     def _live(self, client: HeadsetClient) -> dict[str, Any] | None:
@@ -420,74 +358,55 @@ class ServerState:
         hand = None
         if client.last_frame_tracked and client.last_tracked is not None:
             hand = np.round(cal.apply_points(client.last_tracked.positions), 4).tolist()
-        return {
-            "joints": [float(x) for x in fb.joints],
-            "target": P.pose_json(fb.target_pos, fb.target_quat),
-            "achieved": P.pose_json(fb.achieved_pos, fb.achieved_quat),
-            "gripper": int(fb.gripper),
-            "hand": hand,
-        }
+        f = P.feedback_json(fb)
+        return {"joints": f["joints"], "target": f["target"], "achieved": f["achieved"], "gripper": f["gripper"], "hand": hand}
 
-    def ros_clients(self) -> list[Any]:
-        if self.ros_server is None:
-            return []
-        out = []
-        for c in list(getattr(self.ros_server, "clients", []) or []):
-            if hasattr(c, "to_json"):
-                out.append(c.to_json())
-            elif isinstance(c, (str, dict)):
-                out.append(c)
-            else:
-                out.append({"peer": str(getattr(c, "peer", c))})
-        return out
+    def _headset_json(self, c: HeadsetClient, now: float) -> dict[str, Any]:
+        fb = c.last_feedback
+        s = c.session
+        return {
+            "id": c.id,
+            "device": c.device,
+            "app": c.app,
+            "peer": c.peer,
+            "connected_s": round(time.time() - c.connected_at, 1),
+            "frames": c.frames,
+            "replies": c.replies,
+            "errors": c.errors,
+            "fps": c.fps(now),
+            "server_ms": P.finite_or_none(c.server_ms_avg),
+            "rtt_ms": c.rtt_ms,
+            "pos_error": None if fb is None else P.finite_or_none(fb.pos_error),
+            "reason": "" if fb is None else fb.reason,
+            "tracked": c.last_frame_tracked,
+            "recording": bool(s.recording),
+            "episode": s.current_episode_id,
+            "samples": (fb.sample_index + 1) if (fb is not None and fb.recording and fb.sample_index is not None) else 0,
+            "last_episode": c.last_episode,
+            "takes": list(c.takes),
+            "calibration": {"method": s.calibration.method, "residual_rms": P.finite_or_none(s.calibration.residual_rms)},
+            "live": self._live(c),
+        }
 
     def snapshot(self) -> dict[str, Any]:
-        """Session state for the operator console and ``GET /api/state``."""
+        """Session state for the operator console and ``GET /api/state`` (JSON-safe: no NaN)."""
         now = time.monotonic()
-        heads = []
-        for c in list(self.headsets.values()):
-            fb = c.last_feedback
-            s = c.session
-            heads.append(
-                {
-                    "id": c.id,
-                    "device": c.device,
-                    "app": c.app,
-                    "peer": c.peer,
-                    "connected_s": round(time.time() - c.connected_at, 1),
-                    "frames": c.frames,
-                    "replies": c.replies,
-                    "errors": c.errors,
-                    "fps": c.fps(now),
-                    "server_ms": P.finite_or_none(c.server_ms_avg),
-                    "rtt_ms": c.rtt_ms,
-                    "pos_error": None if fb is None else float(fb.pos_error),
-                    "reason": "" if fb is None else fb.reason,
-                    "tracked": c.last_frame_tracked,
-                    "recording": bool(s.recording),
-                    "episode": s.current_episode_id,
-                    "samples": (fb.sample_index + 1) if (fb is not None and fb.recording and fb.sample_index is not None) else 0,
-                    "last_episode": c.last_episode,
-                    "takes": list(c.takes),
-                    "calibration": {"method": s.calibration.method, "residual_rms": P.finite_or_none(s.calibration.residual_rms)},
-                    "live": self._live(c),
-                }
-            )
-        ros_port = getattr(self.ros_server, "port", None) if self.ros_server is not None else None
-        return {
-            "type": "state",
-            "task": self.config.task,
-            "operator": self.config.operator,
-            "dataset": str(self.config.dataset),
-            "uptime_s": round(time.time() - self.started, 1),
-            "episodes_version": self.episodes_version,
-            "headsets": heads,
-            "consoles": len(self.consoles),
-            "ros_port": ros_port,
-            "ros_clients": self.ros_clients(),
-            "scene": scene_json(self.scene),
-            "robot": self.robot_json(),
-        }
+        return P.jsonable(
+            {
+                "type": "state",
+                "task": self.config.task,
+                "operator": self.config.operator,
+                "dataset": str(self.config.dataset),
+                "uptime_s": round(time.time() - self.started, 1),
+                "episodes_version": self.episodes_version,
+                "headsets": [self._headset_json(c, now) for c in list(self.headsets.values())],
+                "consoles": len(self.consoles),
+                "ros_port": self.ros_port,
+                "ros_clients": [c.to_json() for c in list(self.ros_clients.values())],
+                "scene": P.scene_json(self.scene),
+                "robot": self.robot_json(),
+            }
+        )
 
     def episodes(self) -> list[dict[str, Any]]:
         """The dataset's episode list (newest first): id, task, source, duration, completeness."""
@@ -502,7 +421,7 @@ class ServerState:
                     "source": get("source"),
                     "operator": get("operator", ""),
                     "n_samples": int(get("n_samples", 0) or 0),
-                    "duration_s": float(get("duration_s", 0.0) or 0.0),
+                    "duration_s": P.finite_or_none(float(get("duration_s", 0.0) or 0.0)),
                     "complete": bool(get("complete", False)),
                     "created": get("created", ""),
                     "recording": bool(get("recording", False)),
@@ -511,27 +430,30 @@ class ServerState:
         out.sort(key=lambda e: (e["created"] or "", e["id"] or ""), reverse=True)
         return out
 
-    async def end_session(self, client: HeadsetClient) -> str | None:
-        """A headset left: keep its open take, finalized and marked incomplete; returns its id."""
-        self.remove_headset(client)
-
+    async def end_client(self, client: Any) -> str | None:
+        """A client (headset or ROS-TCP) left: keep its open take, finalized and marked incomplete;
+        close its session; returns the take's id."""
         s = client.session
         eid = None
+        if s is None:
+            return None
         try:
             if s.recording:
                 eid = await s.stop_recording(complete=False)
-            await s.close()
+            await self.close_session(s)
         except ArdemoError as exc:  # e.g. its worker died: the take is recovered from its journal
             log.warning("closing session %s: %s", client.id, exc)
         if eid:
-            client.takes.append(eid)
-            client.last_episode = eid
-            self.takes.append(eid)
-            self.episodes_version += 1
+            self._saved(client, eid)
         return eid
 
+    async def end_session(self, client: HeadsetClient) -> str | None:
+        """A headset left (see :meth:`end_client`)."""
+        self.remove_headset(client)
+        return await self.end_client(client)
+
     async def close_all(self) -> list[str]:
-        """Finalize every open take (marked incomplete); returns the ids saved."""
+        """Finalize every open headset take (marked incomplete); returns the ids saved."""
         saved: list[str] = []
         for c in list(self.headsets.values()):
             eid = await self.end_session(c)
@@ -543,3 +465,6 @@ class ServerState:
     def shutdown_executor(self) -> None:
         self.executor.shutdown(wait=True)
 
+
+ServerState = SessionHost
+"""The host's former name (kept for existing callers)."""

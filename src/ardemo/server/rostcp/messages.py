@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import ProtocolError
-from ..transforms import quat_from_xyzw, quat_to_xyzw
+from ...errors import ProtocolError
+from ...transforms import quat_from_xyzw, quat_to_xyzw
 
 EE_POSE_GOALS = "relaxed_ik_ros1/EEPoseGoals"
 JOINT_STATE = "sensor_msgs/JointState"

@@ -1,7 +1,8 @@
-"""Record synthetic demonstrations: the demonstrator's hand frames through a CaptureSession.
+"""Record synthetic demonstrations: the demonstrator as one more source of a CaptureSession.
 
 This is the embedded default: the synthetic person emits exactly the frames a headset emits, and
-they take the live code path (retarget -> IK -> sample -> episode store).
+they take the live code path (retarget -> IK -> sample -> episode store). The demonstrator feeds
+the capture pipeline like any other source; ``capture/`` knows nothing of it.
 """
 
 from __future__ import annotations
@@ -10,11 +11,13 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..capture.session import CaptureSession
 from ..dataset import Dataset, Episode
-from ..demonstrator import DemonstratorConfig, sample_and_synthesize
+from ..errors import ArdemoError
 from ..hands.calibration import Calibration
 from ..robot.ik import FetchIK
-from .session import CaptureSession
+from .config import DemonstratorConfig
+from .synth import sample_and_synthesize
 
 
 def episode_seed(task: str, seed: int, index: int) -> int:
@@ -78,7 +81,7 @@ def synthesize_dataset(
     ``progress`` is called with 1 after each episode (for a progress bar).
     """
     if n <= 0:
-        raise ValueError("n must be positive")
+        raise ArdemoError(f"the number of episodes must be positive, got {n}.")
     ik = FetchIK()
     ids = []
     for i in range(start_index, start_index + n):
