@@ -1,15 +1,21 @@
 """Live-capture load: N WebSocket headset sessions streaming 60 Hz hand frames on loopback.
 
 Starts the real server (``ardemo.server.runner.LiveServer``, the code ``ardemo serve`` runs) in a
-subprocess with a fresh dataset, connects ``--sessions`` clients that each say hello, open a take
-(unless ``--no-record``) and send one hand frame every 1/60 s for ``--seconds`` without waiting
-for answers (a headset does not wait either), with the hand moving through the Fetch's reachable
-workspace. Each reply is matched to its frame by ``seq``. Prints frames sent / answered / dropped,
-the p50 / p99 / max frame -> reply latency and the CPU the server and the clients used.
+subprocess with a fresh dataset, connects ``--sessions`` clients written from ``docs/protocol.md``
+that each say hello, open a take (unless ``--no-record``) and offer one hand frame every 1/60 s for
+``--seconds``, with the hand moving through the Fetch's reachable workspace. Like the headset page,
+a client keeps at most ``--max-in-flight`` (3) frames unanswered and skips a frame beyond that.
+Each reply is matched to its frame by ``seq``. Prints frames offered / sent / skipped /
+unanswered, the p50 / p99 / max frame -> reply latency and the CPU the server and clients used.
 
-Target on a 2-core machine: 8 sessions, 0 dropped, p99 < 20 ms.
+``--baseline-src DIR`` runs the same sweep, in this process and the same conditions, against the
+server of another source tree (e.g. an export of ``main``: ``git archive main | tar -x -C DIR``)
+and prints the ratios (this tree / baseline): on a shared machine absolute figures drift, ratios
+from one run hold better.
 
-    .venv/bin/python bench/live_load.py [--sessions 8] [--seconds 30] [--sweep 4,8,12,16]
+Goal on a 2-core machine: 16 sessions, 0 skipped, p99 <= 20 ms, memory flat.
+
+    .venv/bin/python bench/live_load.py [--sessions 16] [--seconds 20] [--sweep 4,8,12,16,20,24] [--baseline-src DIR]
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from rich.table import Table
 
 HZ = 60.0
 TARGET_P99_MS = 20.0
+MAX_IN_FLIGHT = 3
 TICK = os.sysconf("SC_CLK_TCK")
 
 SERVER_CODE = """
@@ -41,7 +48,8 @@ if float(sys.argv[3]) > 0:
     sys.setswitchinterval(float(sys.argv[3]))
 from ardemo.server.config import ServeConfig
 from ardemo.server.runner import LiveServer
-srv = LiveServer(ServeConfig(dataset=Path(sys.argv[1]), task="reach3", port=0, ros_tcp_port=None, ik_workers=int(sys.argv[2]), ik_processes=int(sys.argv[4])))
+kw = {} if int(sys.argv[4]) < 0 else {"ik_processes": int(sys.argv[4])}  # < 0: the server's default
+srv = LiveServer(ServeConfig(dataset=Path(sys.argv[1]), task="reach3", port=0, ros_tcp_port=None, ik_workers=int(sys.argv[2]), **kw))
 srv.serve_forever(lambda info: print("PORT", info.port, flush=True))
 """
 
@@ -93,12 +101,37 @@ def frame_payloads(session: int, n: int) -> list[str]:
     return out
 
 
-async def run_session(url: str, idx: int, seconds: float, record: bool, start_at: float, result: dict) -> None:
+def rss_mib(pid: int) -> float:
+    """Resident memory (MiB) of a process and its descendants (the capture workers)."""
+    total = 0.0
+    kids: dict[int, list[int]] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                continue
+            kids.setdefault(ppid, []).append(int(d.name))
+    todo = [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            for line in Path(f"/proc/{p}/status").read_text().splitlines():
+                if line.startswith("VmRSS"):
+                    total += int(line.split()[1]) / 1024
+        except OSError:
+            pass
+        todo.extend(kids.get(p, []))
+    return total
+
+
+async def run_session(url: str, idx: int, seconds: float, record: bool, start_at: float, result: dict, max_in_flight: int) -> None:
     payloads = frame_payloads(idx, int(HZ * 8))
     sent: dict[int, float] = {}
     lat: list[float] = []
     server_ms: list[float] = []
     errors = 0
+    skipped = 0
     async with websockets.connect(url, max_size=None, ping_interval=None) as ws:
         await ws.send(json.dumps({"type": "hello", "protocol": 1, "client": "headset", "device": f"bench-{idx}"}))
         welcome = json.loads(await ws.recv())
@@ -129,6 +162,8 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start_at
                     if t0 is not None:
                         lat.append(now - t0)
                         server_ms.append(m.get("server_ms", float("nan")))
+                    for k in [k for k in sent if k < m["seq"] - 60]:  # answered out of order = lost
+                        sent.pop(k)
                     if done_sending.is_set() and not sent:
                         return
                 elif m["type"] == "error":
@@ -143,6 +178,9 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start_at
             delay = due - time.perf_counter()
             if delay > 0:
                 await asyncio.sleep(delay)
+            if len(sent) >= max_in_flight:  # the page's rule: never more than 3 frames unanswered
+                skipped += 1
+                continue
             msg = payloads[(i + 60) % len(payloads)] % (i + 60, 1.0 + i / HZ)
             sent[i] = time.perf_counter()
             await ws.send(msg)
@@ -155,19 +193,28 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start_at
                     pass
             except asyncio.TimeoutError:
                 pass
-    result.update(sent=n_frames, answered=len(lat), dropped=len(sent), latencies=lat, server_ms=server_ms, errors=errors)
+    result.update(offered=n_frames, sent=n_frames - skipped, skipped=skipped, answered=len(lat), dropped=len(sent), latencies=lat, server_ms=server_ms, errors=errors)
 
 
-async def load(url: str, sessions: int, seconds: float, record: bool) -> list[dict]:
+async def load(url: str, sessions: int, seconds: float, record: bool, max_in_flight: int, on_start=None) -> list[dict]:
     results = [dict() for _ in range(sessions)]
     start_at = time.perf_counter() + 1.5 + 0.3 * sessions  # all sessions connected before streaming
-    await asyncio.gather(*(run_session(url, i, seconds, record, start_at, results[i]) for i in range(sessions)))
+
+    async def mark():
+        await asyncio.sleep(max(0.0, start_at - time.perf_counter()))
+        if on_start is not None:
+            on_start()
+
+    await asyncio.gather(mark(), *(run_session(url, i, seconds, record, start_at, results[i], max_in_flight) for i in range(sessions)))
     return results
 
 
-def start_server(workers: int, switch: float, processes: int) -> tuple[subprocess.Popen, int, str]:
+def start_server(workers: int, switch: float, processes: int, src: str | None = None) -> tuple[subprocess.Popen, int, str]:
     ds = tempfile.mkdtemp(prefix="ardemo-bench-") + "/ds"
-    proc = subprocess.Popen([sys.executable, "-c", SERVER_CODE, ds, str(workers), str(switch), str(processes)], stdout=subprocess.PIPE, text=True)
+    env = dict(os.environ)
+    if src:
+        env["PYTHONPATH"] = str(Path(src) / "src") + os.pathsep + env.get("PYTHONPATH", "")
+    proc = subprocess.Popen([sys.executable, "-c", SERVER_CODE, ds, str(workers), str(switch), str(processes)], stdout=subprocess.PIPE, text=True, env=env)
     line = proc.stdout.readline()
     if not line.startswith("PORT"):
         proc.kill()
@@ -175,13 +222,20 @@ def start_server(workers: int, switch: float, processes: int) -> tuple[subproces
     return proc, int(line.split()[1]), ds
 
 
-def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: float = 0.0, processes: int = 0) -> dict:
-    proc, port, ds = start_server(workers, switch, processes)
+def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: float = 0.0, processes: int = -1, src: str | None = None,
+            max_in_flight: int = MAX_IN_FLIGHT) -> dict:
+    proc, port, ds = start_server(workers, switch, processes, src)
     try:
         url = f"ws://127.0.0.1:{port}/ws"
-        cpu0, wall0, mine0, psi0 = cpu_seconds(proc.pid), time.perf_counter(), time.process_time(), cpu_pressure_us()
-        res = asyncio.run(load(url, sessions, seconds, record))
+        marks: dict[str, float] = {}
+
+        def on_start() -> None:
+            marks.update(cpu0=cpu_seconds(proc.pid), wall0=time.perf_counter(), mine0=time.process_time(), psi0=cpu_pressure_us() or 0, rss0=rss_mib(proc.pid))
+
+        res = asyncio.run(load(url, sessions, seconds, record, max_in_flight, on_start))
         cpu1, wall1, mine1, psi1 = cpu_seconds(proc.pid), time.perf_counter(), time.process_time(), cpu_pressure_us()
+        rss1 = rss_mib(proc.pid)
+        cpu0, wall0, mine0, psi0 = marks["cpu0"], marks["wall0"], marks["mine0"], marks["psi0"]
     finally:
         proc.send_signal(signal.SIGINT)
         try:
@@ -192,7 +246,10 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
     return {
         "sessions": sessions,
         "seconds": seconds,
+        "offered": sum(r["offered"] for r in res),
         "sent": sum(r["sent"] for r in res),
+        "skipped": sum(r["skipped"] for r in res),
+        "rss_growth": rss1 - marks["rss0"],
         "answered": sum(r["answered"] for r in res),
         "dropped": sum(r["dropped"] for r in res),
         "errors": sum(r["errors"] for r in res),
@@ -208,33 +265,55 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
     }
 
 
+def _row(r: dict) -> list[str]:
+    return [
+        str(r["sessions"]), str(r["offered"]), str(r["skipped"]), str(r["dropped"]), f"{r['p50']:.2f}", f"{r['p99']:.2f}", f"{r['max']:.1f}",
+        f"{r['server_cpu']:.0f}", f"{r['cpu_ms_per_frame']:.2f}", f"{r['rss_growth']:+.0f}", f"{r['cpu_stall']:.0f}",
+    ]
+
+
+def holds(r: dict) -> bool:
+    return r["skipped"] == 0 and r["dropped"] == 0 and r["errors"] == 0 and r["p99"] <= TARGET_P99_MS
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sessions", type=int, default=8)
-    ap.add_argument("--seconds", type=float, default=30.0)
-    ap.add_argument("--sweep", type=str, default="", help="comma-separated session counts to run one after another")
+    ap.add_argument("--sessions", type=int, default=16)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--sweep", type=str, default="", help="comma-separated session counts to run one after another (e.g. 4,8,12,16,20,24)")
     ap.add_argument("--no-record", action="store_true", help="stream without recording takes")
     ap.add_argument("--workers", type=int, default=0, help="server IK threads (ServeConfig.ik_workers; 0 = on the event loop)")
-    ap.add_argument("--processes", type=int, default=0, help="capture worker processes (ServeConfig.ik_processes; 0 = IK in the server process)")
+    ap.add_argument("--processes", type=int, default=-1, help="capture worker processes (ServeConfig.ik_processes); -1 = the server's default")
+    ap.add_argument("--max-in-flight", type=int, default=MAX_IN_FLIGHT, help="frames a client leaves unanswered before it skips one (the page: 3)")
     ap.add_argument("--switch-interval", type=float, default=0.0, help="sys.setswitchinterval of the server process (s); 0 = Python's default")
+    ap.add_argument("--baseline-src", type=str, default="", help="source tree of a baseline server (its src/ goes first on PYTHONPATH); ratios are printed")
     args = ap.parse_args()
     counts = [int(x) for x in args.sweep.split(",") if x.strip()] or [args.sessions]
     console = Console()
-    table = Table(title=f"live load: 60 Hz hand frames on loopback, {args.seconds:g} s per run, record={'no' if args.no_record else 'yes'}, {os.cpu_count()} CPUs")
-    for col in ("sessions", "sent", "answered", "dropped", "p50 ms", "p99 ms", "max ms", "in-server p99 ms", "server CPU %", "server CPU ms/frame", "client CPU %", "CPU stall %", "holds"):
-        table.add_column(col, justify="right")
-    largest = 0
+    cols = ("sessions", "offered", "skipped", "unanswered", "p50 ms", "p99 ms", "max ms", "server CPU %", "CPU ms/frame", "RSS growth MiB", "CPU stall %")
+    trees = [("this tree", None)] + ([("baseline", args.baseline_src)] if args.baseline_src else [])
+    results: dict[str, list[dict]] = {name: [] for name, _ in trees}
     for n in counts:
-        r = one_run(n, args.seconds, not args.no_record, args.workers, args.switch_interval, args.processes)
-        holds = r["dropped"] == 0 and r["errors"] == 0 and r["p99"] < TARGET_P99_MS
-        if holds:
-            largest = max(largest, n)
-        table.add_row(
-            str(n), str(r["sent"]), str(r["answered"]), str(r["dropped"]), f"{r['p50']:.2f}", f"{r['p99']:.2f}", f"{r['max']:.1f}", f"{r['server_p99']:.2f}",
-            f"{r['server_cpu']:.0f}", f"{r['cpu_ms_per_frame']:.2f}", f"{r['client_cpu']:.0f}", f"{r['cpu_stall']:.0f}", "yes" if holds else "no",
-        )
-    console.print(table)
-    console.print(f"target: 8 sessions, 0 dropped, p99 < {TARGET_P99_MS:g} ms; largest N that held here: {largest or 'none'}")
+        for name, src in trees:  # interleaved, so both see the same machine load
+            results[name].append(one_run(n, args.seconds, not args.no_record, args.workers, args.switch_interval, args.processes, src, args.max_in_flight))
+    for name, _ in trees:
+        table = Table(title=f"{name}: 60 Hz hand frames on loopback, {args.seconds:g} s per run, record={'no' if args.no_record else 'yes'}, {os.cpu_count()} CPUs")
+        for col in (*cols, "holds"):
+            table.add_column(col, justify="right")
+        for r in results[name]:
+            table.add_row(*_row(r), "yes" if holds(r) else "no")
+        console.print(table)
+        largest = max([r["sessions"] for r in results[name] if holds(r)], default=0)
+        console.print(f"{name}: largest N that held (0 skipped, p99 <= {TARGET_P99_MS:g} ms): {largest or 'none'}")
+    if args.baseline_src:
+        table = Table(title="ratios, this tree / baseline (same machine, interleaved runs)")
+        for col in ("sessions", "skipped", "p99", "CPU ms/frame", "server CPU"):
+            table.add_column(col, justify="right")
+        for a, b in zip(results["this tree"], results["baseline"]):
+            def ratio(k: str) -> str:
+                return f"{a[k] / b[k]:.2f}" if b[k] else ("1.00" if not a[k] else "inf")
+            table.add_row(str(a["sessions"]), f"{a['skipped']} / {b['skipped']}", ratio("p99"), ratio("cpu_ms_per_frame"), ratio("server_cpu"))
+        console.print(table)
     console.print("CPU stall % = share of the time some task on this machine waited for a CPU (Linux PSI); "
                   "well above 0, other work competed with the server and latencies say more about the machine than the server.")
 

@@ -46,6 +46,13 @@ class ServerInfo:
     certificate: Certificate | None
     ros_port: int | None
     warnings: tuple[str, ...] = ()
+    other_hosts: tuple[str, ...] = ()
+    """Further LAN addresses of this machine the server answers on (bound to all interfaces)."""
+
+    def url_for(self, host: str, path: str = "/headset") -> str:
+        """``path`` (with the token) at another address of this server."""
+        h = f"[{host}]" if ":" in host else host
+        return f"{self.scheme}://{h}:{self.port}{path}{self._q()}"
 
     def _q(self) -> str:
         return f"?token={self.token}" if self.token else ""
@@ -95,6 +102,10 @@ def qr_text(data: str) -> str:
 def describe(info: ServerInfo) -> list[str]:
     """The lines ``ardemo serve`` prints when it is up: URLs, pairing, certificate, warnings."""
     lines = [f"headset page : {info.headset_url}", f"console      : {info.console_url}", f"websocket    : {info.ws_url}"]
+    if info.host in ("0.0.0.0", "::", ""):
+        lines.append(f"open on the headset: {info.headset_url} (this machine's LAN address; the QR code above is this URL)")
+        for h in info.other_hosts:
+            lines.append(f"also reachable : {info.url_for(h)}")
     if info.ros_port is not None:
         lines.append(f"ROS-TCP      : {info.url_host}:{info.ros_port} (Unity ROS-TCP-Connector)")
     if info.token:
@@ -175,10 +186,14 @@ class LiveServer:
     def _info(self) -> ServerInfo:
         c = self.config
         url_host = c.host
+        others: tuple[str, ...] = ()
+        warnings: list[str] = []
         if c.host in ("0.0.0.0", "::", ""):
             addrs = local_addresses()
             url_host = addrs[0] if addrs else "127.0.0.1"
-        warnings: list[str] = []
+            others = tuple(addrs[1:])
+            if not addrs:
+                warnings.append("no LAN address of this machine was found: headsets on the network cannot reach it; check its network connection.")
         missing = missing_vendor_packages()
         if missing:
             warnings.append(f"the web vendor modules ({', '.join(missing)}) are not installed: run scripts/install_browser.sh.")
@@ -197,6 +212,7 @@ class LiveServer:
             certificate=self.certificate,
             ros_port=None if self.ros is None else self.ros.port,
             warnings=tuple(warnings),
+            other_hosts=others,
         )
 
     async def _main(self, on_ready: Callable[[ServerInfo], None] | None, install_signals: bool) -> None:

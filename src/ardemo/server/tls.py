@@ -12,6 +12,7 @@ import datetime as _dt
 import ipaddress
 import os
 import socket
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,16 +40,51 @@ def default_cert_dir() -> Path:
     return Path(base) / "ardemo" / "tls"
 
 
-def local_addresses() -> list[str]:
-    """This machine's IPv4 addresses that others could reach (no network traffic is sent)."""
+def _interface_addresses() -> list[str]:
+    """IPv4 addresses of this machine's network interfaces (Linux ``SIOCGIFADDR``; [] elsewhere)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        return []
     found: list[str] = []
     try:
-        for info in socket.getaddrinfo(socket.gethostname(), None, socket.AF_INET):
-            ip = info[4][0]
-            if ip not in found and not ipaddress.ip_address(ip).is_loopback:
-                found.append(ip)
+        names = [name for _, name in socket.if_nameindex()]
+    except OSError:
+        return []
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for name in names:
+            try:
+                raw = fcntl.ioctl(s.fileno(), 0x8915, struct.pack("256s", name.encode()[:15]))  # SIOCGIFADDR
+            except OSError:
+                continue  # no IPv4 address on this interface
+            found.append(socket.inet_ntoa(raw[20:24]))
+    return found
+
+
+def _route_address() -> list[str]:
+    """The address this machine would send from towards a private network (a UDP socket is
+    connected, which sends nothing)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect(("10.255.255.255", 1))
+            return [s.getsockname()[0]]
+        except OSError:
+            return []
+
+
+def local_addresses() -> list[str]:
+    """This machine's IPv4 addresses that others could reach, best first (interfaces, the routing
+    table's choice, the host name's addresses; loopback and link-local excluded; nothing is sent)."""
+    found: list[str] = []
+    candidates = _route_address() + _interface_addresses()
+    try:
+        candidates += [info[4][0] for info in socket.getaddrinfo(socket.gethostname(), None, socket.AF_INET)]
     except OSError:
         pass
+    for ip in candidates:
+        a = ipaddress.ip_address(ip)
+        if ip not in found and not a.is_loopback and not a.is_link_local and not a.is_unspecified:
+            found.append(ip)
     return found
 
 
