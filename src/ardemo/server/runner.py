@@ -23,7 +23,7 @@ import uvicorn
 from ..errors import ArdemoError
 from .app import create_app, missing_vendor_packages
 from .config import ServeConfig
-from .hub import ServerState
+from .host import SessionHost
 from .tls import Certificate, ensure_certificate, local_addresses
 
 log = logging.getLogger("ardemo.server")
@@ -46,6 +46,13 @@ class ServerInfo:
     certificate: Certificate | None
     ros_port: int | None
     warnings: tuple[str, ...] = ()
+    other_hosts: tuple[str, ...] = ()
+    """Further LAN addresses of this machine the server answers on (bound to all interfaces)."""
+
+    def url_for(self, host: str, path: str = "/headset") -> str:
+        """``path`` (with the token) at another address of this server."""
+        h = f"[{host}]" if ":" in host else host
+        return f"{self.scheme}://{h}:{self.port}{path}{self._q()}"
 
     def _q(self) -> str:
         return f"?token={self.token}" if self.token else ""
@@ -95,6 +102,10 @@ def qr_text(data: str) -> str:
 def describe(info: ServerInfo) -> list[str]:
     """The lines ``ardemo serve`` prints when it is up: URLs, pairing, certificate, warnings."""
     lines = [f"headset page : {info.headset_url}", f"console      : {info.console_url}", f"websocket    : {info.ws_url}"]
+    if info.host in ("0.0.0.0", "::", ""):
+        lines.append(f"open on the headset: {info.headset_url} (this machine's LAN address; the QR code above is this URL)")
+        for h in info.other_hosts:
+            lines.append(f"also reachable : {info.url_for(h)}")
     if info.ros_port is not None:
         lines.append(f"ROS-TCP      : {info.url_host}:{info.ros_port} (Unity ROS-TCP-Connector)")
     if info.token:
@@ -139,7 +150,7 @@ class LiveServer:
 
     def __init__(self, config: ServeConfig) -> None:
         self.config = config
-        self.state = ServerState(config)
+        self.state = SessionHost(config)
         self.app = create_app(self.state)
         self.certificate: Certificate | None = None
         try:
@@ -163,30 +174,26 @@ class LiveServer:
     def _make_ros(self):
         if self.config.ros_tcp_port is None:
             return None
-        from .rostcp import RosTcpServer, capture_session_factory
+        from .rostcp import RosTcpServer
 
-        factory = capture_session_factory(
-            self.config.task,
-            dataset=self.state.dataset,
-            operator=self.config.operator,
-            calibration=self.state.calibration,
-            scene=self.state.scene or None,
-        )
         return RosTcpServer(
             host=self.config.ros_host or self.config.host,
             port=self.config.ros_tcp_port,
-            session_factory=factory,
-            allow=["localhost", *self.config.ros_allow],  # loopback always; --ros-allow adds addresses beyond it
-            ik_in_thread=not self.state.inline,  # same policy as the headsets' frames
+            session_host=self.state,
+            allow=list(self.config.ros_allow) or None,  # exactly these addresses; none given = loopback only
         )
 
     def _info(self) -> ServerInfo:
         c = self.config
         url_host = c.host
+        others: tuple[str, ...] = ()
+        warnings: list[str] = []
         if c.host in ("0.0.0.0", "::", ""):
             addrs = local_addresses()
             url_host = addrs[0] if addrs else "127.0.0.1"
-        warnings: list[str] = []
+            others = tuple(addrs[1:])
+            if not addrs:
+                warnings.append("no LAN address of this machine was found: headsets on the network cannot reach it; check its network connection.")
         missing = missing_vendor_packages()
         if missing:
             warnings.append(f"the web vendor modules ({', '.join(missing)}) are not installed: run scripts/install_browser.sh.")
@@ -205,6 +212,7 @@ class LiveServer:
             certificate=self.certificate,
             ros_port=None if self.ros is None else self.ros.port,
             warnings=tuple(warnings),
+            other_hosts=others,
         )
 
     async def _main(self, on_ready: Callable[[ServerInfo], None] | None, install_signals: bool) -> None:
@@ -238,7 +246,6 @@ class LiveServer:
                 loop.add_signal_handler(sig, on_signal)
         self._uvicorn = server
         self.ros = self._make_ros()
-        self.state.ros_server = self.ros
         workers = None
         try:
             if c.ik_processes > 0:
@@ -250,6 +257,7 @@ class LiveServer:
                 self.state.workers = workers
             if self.ros is not None:
                 await self.ros.start()
+                self.state.ros_port = self.ros.port
             self.info = self._info()
             serve_task = asyncio.create_task(server.serve(sockets=[self.sock]))
             while not server.started and not serve_task.done():
