@@ -125,7 +125,7 @@ def rss_mib(pid: int) -> float:
     return total
 
 
-async def run_session(url: str, idx: int, seconds: float, record: bool, start_at: float, result: dict, max_in_flight: int) -> None:
+async def run_session(url: str, idx: int, seconds: float, record: bool, start: "Start", result: dict, max_in_flight: int) -> None:
     payloads = frame_payloads(idx, int(HZ * 8))
     sent: dict[int, float] = {}
     lat: list[float] = []
@@ -170,7 +170,7 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start_at
                     errors += 1
 
         rx = asyncio.create_task(receiver())
-        await asyncio.sleep(max(0.0, start_at - time.perf_counter()))
+        start_at = await start.ready()
         # Headsets are not phase-locked: each session starts at its own phase of the 60 Hz grid.
         t_start = time.perf_counter() + (idx * 0.381966 % 1.0) / HZ
         for i in range(n_frames):
@@ -196,16 +196,31 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start_at
     result.update(offered=n_frames, sent=n_frames - skipped, skipped=skipped, answered=len(lat), dropped=len(sent), latencies=lat, server_ms=server_ms, errors=errors)
 
 
+class Start:
+    """Every session streams from one moment, once all have connected and warmed up (session
+    construction, worker processes starting, the first IK solves are not measured)."""
+
+    def __init__(self, n: int, on_start=None) -> None:
+        self.n, self.waiting, self.on_start = n, 0, on_start
+        self.event = asyncio.Event()
+        self.at = 0.0
+
+    async def ready(self) -> float:
+        self.waiting += 1
+        if self.waiting == self.n:
+            await asyncio.sleep(1.0)  # let the server settle (flushes, GC) after the warm-up
+            self.at = time.perf_counter() + 0.2
+            if self.on_start is not None:
+                self.on_start()
+            self.event.set()
+        await self.event.wait()
+        return self.at
+
+
 async def load(url: str, sessions: int, seconds: float, record: bool, max_in_flight: int, on_start=None) -> list[dict]:
     results = [dict() for _ in range(sessions)]
-    start_at = time.perf_counter() + 1.5 + 0.3 * sessions  # all sessions connected before streaming
-
-    async def mark():
-        await asyncio.sleep(max(0.0, start_at - time.perf_counter()))
-        if on_start is not None:
-            on_start()
-
-    await asyncio.gather(mark(), *(run_session(url, i, seconds, record, start_at, results[i], max_in_flight) for i in range(sessions)))
+    start = Start(sessions, on_start)
+    await asyncio.gather(*(run_session(url, i, seconds, record, start, results[i], max_in_flight) for i in range(sessions)))
     return results
 
 
@@ -289,7 +304,7 @@ def main() -> None:
     ap.add_argument("--baseline-src", type=str, default="", help="source tree of a baseline server (its src/ goes first on PYTHONPATH); ratios are printed")
     args = ap.parse_args()
     counts = [int(x) for x in args.sweep.split(",") if x.strip()] or [args.sessions]
-    console = Console()
+    console = Console(width=200)
     cols = ("sessions", "offered", "skipped", "unanswered", "p50 ms", "p99 ms", "max ms", "server CPU %", "CPU ms/frame", "RSS growth MiB", "CPU stall %")
     trees = [("this tree", None)] + ([("baseline", args.baseline_src)] if args.baseline_src else [])
     results: dict[str, list[dict]] = {name: [] for name, _ in trees}

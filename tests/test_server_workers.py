@@ -140,3 +140,44 @@ def test_a_dead_worker_loses_only_its_sessions(server):
             assert len((await recv_type(ws, "feedback"))["joints"]) == 7
 
     asyncio.run(again())
+
+
+@pytest.mark.slow
+def test_automatic_mode_moves_sessions_beyond_four_into_worker_processes(tmp_path):
+    from ardemo.server.host import INLINE_SESSIONS
+    from ardemo.server.sessions import LocalSession
+    from ardemo.server.workers import RemoteSession
+
+    srv = LiveServer(ServeConfig(dataset=tmp_path / "ds", task="reach3", port=0, ros_tcp_port=None))  # ik_processes=None
+    srv.start()
+    st = srv.state
+    try:
+
+        async def main():
+            socks = []
+            for i in range(INLINE_SESSIONS):
+                ws = await websockets.connect(srv.info.ws_url)
+                assert (await hello(ws, f"h{i}"))["type"] == "welcome"
+                socks.append(ws)
+            assert st.workers is None or not any(isinstance(c.session, RemoteSession) for c in st.headsets.values())
+            for _ in range(600):  # the workers start in the background once the 4th session opens
+                if st.workers is not None:
+                    break
+                await asyncio.sleep(0.1)
+            assert st.workers is not None and st.workers.alive
+            ws = await websockets.connect(srv.info.ws_url)
+            assert (await hello(ws, "fifth"))["type"] == "welcome"
+            socks.append(ws)
+            kinds = sorted(type(c.session).__name__ for c in st.headsets.values())
+            assert kinds.count("LocalSession") == INLINE_SESSIONS and kinds.count("RemoteSession") == 1, kinds
+            for k, w in enumerate(socks):  # every session answers, in process or not
+                await w.send(json.dumps({"type": "frame", "seq": 0, "t": 0.0, "hand": {"tracked": True, "joints": rows(HOME)}}))
+                fb = await recv_type(w, "feedback")
+                assert fb["seq"] == 0 and len(fb["joints"]) == 7
+            for w in socks:
+                await w.close()
+
+        asyncio.run(main())
+        assert LocalSession is not None
+    finally:
+        srv.stop(timeout=60)

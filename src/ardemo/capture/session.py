@@ -26,7 +26,7 @@ from ..hands.calibration import Calibration
 from ..hands.frame import HandFrame
 from ..hands.joints import WEBXR_JOINTS
 from ..hands.retarget import EECommand, RetargetConfig, Retargeter
-from ..robot.fetch import ARM_JOINTS, FIXED_JOINTS
+from ..robot.fetch import ARM_JOINTS, FIXED_JOINTS, MJCF_PREFIX
 from ..robot.ik import FetchIK
 from ..transforms import quat_normalize
 
@@ -169,6 +169,19 @@ class CaptureSession:
             cmd = EECommand(t=float(t), pos=pos, quat=quat, gripper=g, pinch=float("nan"), tracked=bool(tracked), hand_pos=np.full(3, np.nan))
             return self._process(cmd, None)
 
+    def _beyond_reach(self, pos: NDArray[np.float64]) -> bool:
+        """Whether a grip target (base frame, m) is farther from the shoulder than the stretched
+        arm reaches (the sphere of the grip point around the shoulder pan joint at zero angles)."""
+        if self._reach is None:
+            kin = self.ik.kin
+            q = np.zeros(len(ARM_JOINTS))
+            shoulder = kin.body_pose(MJCF_PREFIX + "shoulder_pan_link", q)[:3, 3]
+            CaptureSession._reach = (shoulder, float(np.linalg.norm(kin.fk(q).pos - shoulder)))
+        shoulder, reach = self._reach
+        return bool(np.linalg.norm(np.asarray(pos) - shoulder) > reach)
+
+    _reach: tuple[NDArray[np.float64], float] | None = None
+
     def _process(self, cmd: EECommand, hand: NDArray[np.float32] | None) -> Feedback:
         self.frames_in += 1
         dt = None if self._last_t is None else cmd.t - self._last_t
@@ -182,12 +195,14 @@ class CaptureSession:
         reachable = bool(res.pos_error <= REACHABLE_POS_TOL and res.rot_error <= REACHABLE_ROT_TOL)
         if not cmd.tracked:
             reason = "untracked"
+        elif res.pos_error > WARN_POS_ERROR and self._beyond_reach(cmd.pos):
+            reason = "out of reach"  # no arm pose gets there, whatever the joints are doing
         elif res.pos_error > WARN_POS_ERROR and not res.velocity_limited:
             reason = "joint limit" if res.at_limit else "out of reach"
         elif res.at_limit and not reachable:
             reason = "joint limit"
         elif res.pos_error > WARN_POS_ERROR:
-            reason = "ik error"
+            reason = "ik error"  # still converging (velocity limited) towards a target within reach
         else:
             reason = ""
         index = self._record(cmd, res.joints, float(res.pos_error), hand) if self._take is not None else None
@@ -298,10 +313,11 @@ class CaptureSession:
             self._take = None
             truth = getattr(self, "_truth", None)
             self._truth = None
-            if take.n == 0:
+            if take.n == 0:  # an empty take: nothing to keep, so nothing stays (file or catalog row)
                 if self._writer is not None:
-                    self._writer.finalize(complete=False)
-                    self._writer = None
+                    writer, self._writer = self._writer, None
+                    eid = writer.finalize(complete=False)
+                    self.dataset.drop_empty(eid)
                 return None
             if self._writer is not None:
                 writer, self._writer = self._writer, None
@@ -351,6 +367,10 @@ class CaptureSession:
             if self._writer is not None:
                 writer, self._writer = self._writer, None
                 writer.finalize(complete=False)
+                if take.n == 0 and self.dataset.drop_empty(take.episode_id):
+                    return None  # nothing was recorded: nothing stays
+            elif take.n == 0:
+                return None
             return take.episode_id
 
     def close(self) -> None:

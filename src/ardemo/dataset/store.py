@@ -202,6 +202,20 @@ class Dataset:
         self._check_usable()
         self._catalog.merge_metrics(episode_id, metrics)
 
+    def drop_empty(self, episode_id: str) -> bool:
+        """Remove a finished episode that holds **no samples** (an empty take: nothing was
+        recorded), file and catalog row; returns whether it was removed. An episode with samples is
+        never touched (recorded data is never deleted): False."""
+        self._check_usable()
+        fp = self.episode_path(episode_id) if is_safe_id(str(episode_id)) else None
+        if fp is None or not fp.exists():
+            return False
+        if len(read_episode(fp)) != 0:
+            return False
+        fp.unlink()
+        self._catalog.delete(episode_id)
+        return True
+
     # ------------------------------------------------------------------ reading
 
     def load(self, episode_id: str) -> Episode:

@@ -61,8 +61,10 @@ class ServeConfig:
         ik_workers: 0 (default) = retarget + IK run on the event loop (a session's first, cold
             IK solve and all file work on a small pool); N > 0 = every frame on an N-thread pool.
             Either way each session's frames are answered in order.
-        ik_processes: P > 0 = capture sessions live in P worker processes (retarget + IK on P
-            more cores, see ``server/workers.py``); 0 = in this process.
+        ik_processes: P > 0 = every capture session lives in one of P worker processes (retarget +
+            IK on P more cores, see ``server/workers.py``); 0 = all in this process; None
+            (default) = automatic: the first ``host.INLINE_SESSIONS`` (4) sessions in this process,
+            the others in one worker process per core, started when the 4th session opens.
         console_hz: rate of the operator console's live state updates.
         hello_timeout_s: a connection that sends no hello within this is closed (1008).
     """
@@ -82,7 +84,7 @@ class ServeConfig:
     scene: dict[str, Any] | None = None
     calibration_points: np.ndarray = field(default_factory=lambda: DEFAULT_CALIBRATION_POINTS.copy())
     ik_workers: int = 0
-    ik_processes: int = 0
+    ik_processes: int | None = None
     console_hz: float = 10.0
     hello_timeout_s: float = 10.0
 

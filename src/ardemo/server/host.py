@@ -14,7 +14,9 @@ once without touching each other's state.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
+import os
 import secrets
 import time
 from collections import deque
@@ -43,6 +45,12 @@ WARN_IK_ERROR = 0.01
 """m: the headset shows a warning above this IK residual (the session's reason says why)."""
 MAX_CALIBRATION_TRANSLATION_M = P.MAX_POSITION_M
 """m: a calibration that puts the headset origin farther than this from the robot is refused."""
+INLINE_SESSIONS = 4
+"""Automatic mode (``ik_processes=None``): sessions beyond this many run in worker processes, one
+per core (a frame costs ~1 ms of IK that threads cannot run in parallel; on one core ~8 headsets
+fill the event loop)."""
+WORKER_START_WAIT_S = 60.0
+"""s a session beyond INLINE_SESSIONS waits for the workers to come up before it runs here."""
 TRIM_AFTER_S = 1.0
 """s: memory is handed back to the system at most this often, after clients leave."""
 
@@ -123,7 +131,9 @@ class SessionHost:
         """ROS-TCP connections (``rostcp.RosTcpClient``), registered by the ROS-TCP transport."""
         self.ros_port: int | None = None
         self.workers: Any = None
-        """workers.SessionWorkers when ``ik_processes > 0`` (set by the runner)."""
+        """workers.SessionWorkers once started (``ik_processes > 0`` at start, or automatically)."""
+        self._workers_starting: asyncio.Task | None = None
+        self._tasks: set[asyncio.Task] = set()
         self.started = time.time()
         self.episodes_version = 0
         self.takes: list[str] = []
@@ -157,11 +167,86 @@ class SessionHost:
             scene=self.scene or None,
         )
 
-    async def open_session(self, client_id: str, device: str, source: str = "webxr") -> Any:
-        """A capture session for one client (a headset, a ROS-TCP connection, a synthetic source):
-        in a worker process when the server has them, else in this process; built off the loop."""
-        spec = self.spec(device, source)
+    def _auto_processes(self) -> int:
+        """Worker processes of the automatic mode: one per core (the event loop keeps the first
+        ``INLINE_SESSIONS`` sessions and every connection's WebSocket/JSON work)."""
+        return max(1, os.cpu_count() or 1)
+
+    async def start_workers(self, n: int) -> None:
+        """Start ``n`` capture worker processes and wait until they are ready."""
+        from .workers import SessionWorkers
+
+        workers = SessionWorkers(n, self.config.dataset)
+        workers.on_death = self._worker_died
+        await workers.start()
+        self.workers = workers
+        log.info("%d capture worker process(es) ready", n)
+
+    def _want_workers(self) -> None:
+        """Automatic mode: start the workers in the background once the in-process sessions near
+        INLINE_SESSIONS, so they are ready when the next headsets connect."""
+        if self.config.ik_processes is not None or self.workers is not None or self._workers_starting is not None or self.closed:
+            return
+
+        async def start() -> None:
+            try:
+                await self.start_workers(self._auto_processes())
+            except ArdemoError as exc:
+                log.warning("capture workers did not start (%s); sessions stay in this process", exc)
+
+        self._workers_starting = asyncio.get_running_loop().create_task(start())
+
+    async def stop_workers(self) -> None:
+        if self._workers_starting is not None:  # let a start finish, so no process is left behind
+            with contextlib.suppress(ArdemoError):
+                await self._workers_starting
         if self.workers is not None:
+            await self.workers.close()
+            self.workers = None
+
+    def _worker_died(self, lost: set[str], proc: Any) -> None:
+        """A worker process died: close its headsets' connections and recover their takes."""
+        if self.closed:
+            return
+        log.error("a capture worker died; %d session(s) lost", len(lost))
+        loop = asyncio.get_running_loop()
+        for sid in lost:
+            client = self.headsets.get(sid)
+            if client is not None:
+                loop.create_task(client.conn.close(1011, "capture worker died"))
+
+        async def recover() -> None:
+            # Its journals are unlocked only once the process is gone: then turn them into episodes.
+            await loop.run_in_executor(None, proc.join, 10.0)
+            try:
+                await self.run(self.dataset.recover)
+                self.episodes_version += 1
+            except ArdemoError as exc:
+                log.error("recovering the lost takes: %s", exc)
+
+        t = loop.create_task(recover())
+        self._tasks.add(t)
+        t.add_done_callback(self._tasks.discard)
+
+    def _local_sessions(self) -> int:
+        clients = [*self.headsets.values(), *self.ros_clients.values()]
+        return sum(1 for c in clients if isinstance(c.session, LocalSession))
+
+    async def open_session(self, client_id: str, device: str, source: str = "webxr") -> Any:
+        """A capture session for one client (a headset, a ROS-TCP connection, a synthetic source),
+        built off the loop: in a worker process when ``ik_processes > 0``, or in the automatic mode
+        (``ik_processes=None``) once ``INLINE_SESSIONS`` sessions already run here and the workers
+        are up; else in this process."""
+        spec = self.spec(device, source)
+        auto = self.config.ik_processes is None
+        n_local = self._local_sessions()
+        if auto and n_local + 1 >= INLINE_SESSIONS:
+            self._want_workers()
+        if auto and n_local >= INLINE_SESSIONS and self.workers is None and self._workers_starting is not None:
+            # a burst of headsets: wait for the workers (seconds, once per server) rather than
+            # overload the event loop for good
+            await asyncio.wait([self._workers_starting], timeout=WORKER_START_WAIT_S)
+        if self.workers is not None and self.workers.alive and (not auto or n_local >= INLINE_SESSIONS):
             from .workers import RemoteSession
 
             return await RemoteSession.open(self.workers, client_id, spec)

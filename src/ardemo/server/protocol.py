@@ -166,7 +166,7 @@ def _position(v: Any, path: str, close: int | None) -> NDArray[np.float64]:
 def _quat_xyzw(v: Any, path: str, close: int | None) -> NDArray[np.float64]:
     q = _vector(v, 4, path, close)
     n = float(np.linalg.norm(q))
-    if not 0.5 < n < 1.5:
+    if not 0.5 <= n <= 1.5:
         raise ProtocolError(f"{path} is not a unit quaternion (norm {n:.3g}).", close=close, field=path)
     # WebXR/ROS order x, y, z, w -> ardemo's w, x, y, z, converted here at the boundary.
     return quat_normalize(quat_from_xyzw(q))
@@ -186,7 +186,7 @@ def _joints(v: Any, path: str, close: int) -> tuple[NDArray[np.float64], NDArray
                 i = int(np.argmax(np.any(np.abs(pos) > MAX_POSITION_M, axis=1)))
                 raise ProtocolError(f"{path}[{i}] is more than {MAX_POSITION_M:g} m from the origin.", close=close, field=f"{path}[{i}]")
             norms = np.linalg.norm(a[:, 3:], axis=1)
-            bad = np.flatnonzero((norms <= 0.5) | (norms >= 1.5))
+            bad = np.flatnonzero(~((norms >= 0.5) & (norms <= 1.5)))
             if len(bad):
                 i = int(bad[0])
                 raise ProtocolError(f"{path}[{i}] orientation is not a unit quaternion (norm {norms[i]:.3g}).", close=close, field=f"{path}[{i}]")
@@ -243,7 +243,7 @@ def parse_frame(obj: dict[str, Any]) -> FrameMsg:
     c = CLOSE_POLICY
     seq = obj.get("seq")
     if type(seq) is not int or not 0 <= seq < 2**53:
-        raise ProtocolError("frame.seq must be a non-negative integer.", code="bad_frame", close=c, field="seq")
+        raise ProtocolError("frame.seq must be an integer from 0 to 2^53 - 1.", code="bad_frame", close=c, field="seq")
     try:
         t = _number(obj, "t", "frame.", c)
         hand = obj.get("hand")

@@ -124,6 +124,22 @@ def describe(info: ServerInfo) -> list[str]:
     return lines
 
 
+class _QuietInvalidUtf8(logging.Filter):
+    """uvicorn logs a client's invalid UTF-8 text frame (it closes 1007, see docs/protocol.md)
+    with a traceback; a client's mistake is one line, not a server error."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if str(record.msg).startswith("Invalid UTF-8"):
+            record.exc_info = None
+            record.exc_text = None
+            record.levelno, record.levelname = logging.INFO, "INFO"
+            return logging.getLogger("uvicorn.error").isEnabledFor(logging.INFO)
+        return True
+
+
+_UTF8_FILTER = _QuietInvalidUtf8()
+
+
 def _bind(host: str, port: int) -> socket.socket:
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_STREAM)
@@ -231,6 +247,7 @@ class LiveServer:
             **kwargs,
         )
         server = uvicorn.Server(ucfg)
+        logging.getLogger("uvicorn.error").addFilter(_UTF8_FILTER)  # after Config set up uvicorn's logging
         # Signals are ours, not uvicorn's: uvicorn re-raises a captured signal after its shutdown,
         # which for SIGTERM would kill the process before the ROS-TCP takes are finalized.
         server.capture_signals = contextlib.nullcontext  # type: ignore[method-assign]
@@ -246,15 +263,9 @@ class LiveServer:
                 loop.add_signal_handler(sig, on_signal)
         self._uvicorn = server
         self.ros = self._make_ros()
-        workers = None
         try:
-            if c.ik_processes > 0:
-                from .workers import SessionWorkers
-
-                workers = SessionWorkers(c.ik_processes, c.dataset)
-                workers.on_death = self._worker_died
-                await workers.start()
-                self.state.workers = workers
+            if c.ik_processes is not None and c.ik_processes > 0:
+                await self.state.start_workers(c.ik_processes)
             if self.ros is not None:
                 await self.ros.start()
                 self.state.ros_port = self.ros.port
@@ -273,34 +284,12 @@ class LiveServer:
             if self.ros is not None:
                 await self.ros.stop()
             saved = await self.state.close_all()
-            if workers is not None:
-                await workers.close()
+            await self.state.stop_workers()
             self.summary.closed_open_takes.extend(saved)
             self.summary.takes[:] = list(dict.fromkeys(self.state.takes))
             self.state.shutdown_executor()
             self.state.dataset.close()
             self._ready.set()
-
-    def _worker_died(self, lost: set[str], proc) -> None:
-        """A worker process died: close its headsets' connections and recover their takes."""
-        if self.state.closed:
-            return
-        log.error("a capture worker died; %d session(s) lost", len(lost))
-        for sid in lost:
-            client = self.state.headsets.get(sid)
-            if client is not None:
-                asyncio.get_running_loop().create_task(client.conn.close(1011, "capture worker died"))
-
-        async def recover() -> None:
-            # Its journals are unlocked only once the process is gone: then turn them into episodes.
-            await asyncio.get_running_loop().run_in_executor(None, proc.join, 10.0)
-            try:
-                await self.state.run(self.state.dataset.recover)
-                self.state.episodes_version += 1
-            except ArdemoError as exc:
-                log.error("recovering the lost takes: %s", exc)
-
-        self._tasks.add(asyncio.get_running_loop().create_task(recover()))
 
     def serve_forever(self, on_ready: Callable[[ServerInfo], None] | None = None) -> ServeSummary:
         """Serve until Ctrl-C or SIGTERM; then finalize open takes and return the summary."""

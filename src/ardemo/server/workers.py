@@ -209,6 +209,11 @@ class SessionWorkers:
         if self.on_death is not None:
             self.on_death(lost, w.proc)
 
+    @property
+    def alive(self) -> bool:
+        """Whether any worker is running."""
+        return any(w.alive for w in self.workers)
+
     def assign(self) -> _Worker:
         """The live worker with the fewest sessions."""
         live = [w for w in self.workers if w.alive]
