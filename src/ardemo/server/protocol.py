@@ -316,10 +316,15 @@ def _list(a: Any) -> list:
 def pose_json(pos: Any, quat_wxyz: Any) -> dict[str, list[float | None]]:
     """A base-frame pose for the wire: position (m) and orientation **x, y, z, w** (converted
     here from ardemo's w-first order); unknown (NaN) components are null."""
-    return {
-        "position": jsonable(_list(pos)),
-        "orientation": jsonable(_list(quat_to_xyzw(np.asarray(quat_wxyz, dtype=np.float64)))),
-    }
+    return {"position": _finite_list(pos), "orientation": _finite_list(quat_to_xyzw(np.asarray(quat_wxyz, dtype=np.float64)))}
+
+
+def _finite_list(a: Any) -> list[float | None]:
+    """A flat list of floats with NaN/infinity as None (the fast path checks, the slow one fixes)."""
+    out = np.asarray(a, dtype=np.float64).ravel().tolist()
+    if all(map(math.isfinite, out)):
+        return out
+    return [x if math.isfinite(x) else None for x in out]
 
 
 def matrix_json(T: Any) -> list[list[float]]:
