@@ -70,6 +70,8 @@ def test_headset_page_records_the_hand_path(server, browser, tmp_path):
     # REC with a pinch on the floating button.
     _press(h, "record", closed_off)
     h.wait("window.__ardemo.recording === true")
+    ind = h.js("window.__ardemo.indicators()")  # in-scene state, where the user looks
+    assert ind["link"].startswith("● LINK") and ind["rec"].startswith("● REC") and ind["hand"].startswith("● HAND"), ind
     rec = h.log.of_type("record_state")
     assert rec and rec[-1]["recording"] and rec[-1]["by"] == "headset"
     episode_id = rec[-1]["episode"]
@@ -89,6 +91,7 @@ def test_headset_page_records_the_hand_path(server, browser, tmp_path):
     h.set_tracked(False)
     h.settle(6)
     assert h.js("window.__ardemo.tracked") is False
+    assert h.js("window.__ardemo.indicators()")["hand"].startswith("○ HAND")
     assert h.js("window.__ardemo.lastFeedback.reason") == "untracked"
     h.set_tracked(True)
     h.settle(6)

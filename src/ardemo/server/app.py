@@ -5,7 +5,8 @@ Routes:
     ``GET /headset``            the headset page (WebXR immersive-ar with hand tracking)
     ``GET /console``            the operator console (desktop browser)
     ``GET /js/*``, ``/css/*``   the pages' own scripts and styles
-    ``GET /vendor/<pkg>/*``     three, urdf-loader and iwer from ``web/node_modules`` (no CDN)
+    ``GET /vendor/<pkg>/*``     three and urdf-loader built into the package (``webbuild.py``), else
+                                from ``web/node_modules``; iwer (test emulator) from node_modules (no CDN)
     ``GET /robot/fetch.urdf``   the Fetch twin, generated from ardemo's MuJoCo model
     ``GET /robot/meshes/<f>``   its STL meshes, from gymnasium-robotics
     ``GET /api/health``         ``{"ok": true, "protocol": 1}``
@@ -54,15 +55,25 @@ log = logging.getLogger("ardemo.server")
 
 WEB_DIR = Path(__file__).resolve().parent / "web"
 NODE_MODULES = WEB_DIR / "node_modules"
+BUILT_VENDOR = WEB_DIR / "vendor"
+"""The pages' modules built into the package (``webbuild.py``, at wheel build time)."""
 VENDOR_PACKAGES = ("three", "urdf-loader", "iwer")
-"""npm packages served under ``/vendor/`` (installed by ``npm ci`` in ``web/``)."""
+"""npm packages served under ``/vendor/``: from the built-in copy, else ``web/node_modules``."""
+PAGE_PACKAGES = ("three", "urdf-loader")
+"""What the pages need (iwer is the test-only headset emulator)."""
+
+
+def vendor_dir(pkg: str) -> Path:
+    """Where ``/vendor/<pkg>/`` is served from: the package's built copy, else node_modules."""
+    built = BUILT_VENDOR / pkg
+    return built if (built / "package.json").is_file() else NODE_MODULES / pkg
 _MESH_NAME = re.compile(r"^[A-Za-z0-9_.-]+\.stl$")
 NO_CACHE = {"Cache-Control": "no-cache"}
 
 
 def missing_vendor_packages() -> list[str]:
-    """Vendor packages that ``npm ci`` has not installed yet (the pages cannot load without them)."""
-    return [p for p in VENDOR_PACKAGES if not (NODE_MODULES / p / "package.json").is_file()]
+    """Packages the pages need that are neither built in nor installed by ``npm ci``."""
+    return [p for p in PAGE_PACKAGES if not (vendor_dir(p) / "package.json").is_file()]
 
 
 async def _receive(ws: WebSocket) -> str | bytes | None:
@@ -139,7 +150,7 @@ def page_routes(state: SessionHost, guard: Guard) -> list[BaseRoute]:
         q = request.url.query
         return RedirectResponse("/headset" + (f"?{q}" if q else ""), status_code=307)
 
-    vendor = [Mount(f"/vendor/{p}", app=StaticFiles(directory=NODE_MODULES / p, check_dir=False), name=f"vendor-{p}") for p in VENDOR_PACKAGES]
+    vendor = [Mount(f"/vendor/{p}", app=StaticFiles(directory=vendor_dir(p), check_dir=False), name=f"vendor-{p}") for p in VENDOR_PACKAGES]
     return [
         Route("/", index),
         Route("/headset", page("headset.html")),

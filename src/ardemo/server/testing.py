@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .app import missing_vendor_packages
+from .app import missing_vendor_packages, vendor_dir
 
 CHROMIUM_ARGS = [
     "--headless",
@@ -42,7 +42,7 @@ def browser_problem() -> str | None:
     """Why the browser tests cannot run here (None when they can)."""
     if chromium_path() is None:
         return "Chromium is not installed; run scripts/install_browser.sh."
-    missing = missing_vendor_packages()
+    missing = missing_vendor_packages() + ([] if (vendor_dir("iwer") / "package.json").is_file() else ["iwer"])
     if missing:
         return f"the web vendor modules {missing} are not installed; run scripts/install_browser.sh."
     try:

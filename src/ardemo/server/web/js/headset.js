@@ -133,6 +133,23 @@ scene.add(reasonLabel);
 const hud = new Label('', { width: 0.34 });
 hud.position.set(0, -0.16, -0.6);
 camera.add(hud);
+// Always-visible state where the user looks (WebXR has no DOM inside the session): the link to
+// the server, the take, and whether the right hand is tracked; a small strip below the view centre.
+const indicators = {};
+[['link', -0.085], ['rec', 0], ['hand', 0.085]].forEach(([name, x]) => {
+  const l = new Label('', { width: 0.08 });
+  l.name = `indicator-${name}`;
+  l.position.set(x, -0.215, -0.6);
+  camera.add(l);
+  indicators[name] = l;
+});
+function updateIndicators() {
+  indicators.link.setText(app.connected ? '● LINK' : '○ LINK', app.connected ? '#2ecc71' : '#e74c3c');
+  indicators.rec.setText(app.recording ? '● REC' : '○ REC', app.recording ? '#ff4d4d' : '#b2bec3');
+  const hand = !app.mode || app.tracked;
+  indicators.hand.setText(hand ? '● HAND' : '○ HAND', hand ? '#2ecc71' : '#ffb142');
+}
+app.indicators = () => Object.fromEntries(Object.entries(indicators).map(([k, l]) => [k, l.text]));
 
 function makeButton(name, text, color) {
   const g = new THREE.Group();
@@ -185,6 +202,7 @@ function updateHud() {
   else if (app.calibration.message) text = app.calibration.message;
   else if (!app.tracked && app.mode) text = 'Right hand not tracked';
   hud.setText(text, app.recording ? '#ff7675' : null);
+  updateIndicators();
 }
 
 function onFeedback(msg) {
@@ -438,6 +456,7 @@ function streamFrame(time, frame) {
   }
   const rows = readRightHand(frame, ref);
   app.tracked = rows !== null;
+  updateIndicators();
   if (rows) {
     for (let i = 0; i < rows.length; i++) {
       tmpM.makeTranslation(rows[i][0], rows[i][1], rows[i][2]);
