@@ -69,14 +69,14 @@ class LearningEpisode:
         targets: (T + 1, 7) the commanded joint target at ``time`` and one step after the last
             (rad): ``actions[:, :7] == diff(targets)``; lets consumers resample or use absolute
             targets.
+        states: (T, S) the simulator's full physics state at each observation
+            (``mujoco.mjSTATE_FULLPHYSICS``: time, qpos, qvel, act, ...) for consumers that
+            restore states (robomimic's ``states``); None where not recorded.
         source: the episode's ``source`` (``synthetic``, ``webxr``, ...).
         processed: the episode is a processed (downsampled) one.
         parent: the raw episode it was derived from ("" for raw ones).
         n_samples: recorded samples in the source episode.
         replay: the judge's verdict on the replay (:class:`~ardemo.sim.ReplayResult` as a dict).
-        states: (T, S) the simulator's full physics state at each observation
-            (``mujoco.mjSTATE_FULLPHYSICS``: time, qpos, qvel, act, ...) for consumers that
-            restore states (robomimic's ``states``); None where not recorded.
     """
 
     id: str
@@ -86,12 +86,12 @@ class LearningEpisode:
     obs: NDArray[np.float64]
     actions: NDArray[np.float64]
     targets: NDArray[np.float64]
+    states: NDArray[np.float64] | None = None
     source: str = "synthetic"
     processed: bool = False
     parent: str = ""
     n_samples: int = 0
     replay: dict[str, Any] = field(default_factory=dict)
-    states: NDArray[np.float64] | None = None
 
     def __len__(self) -> int:
         return int(self.time.shape[0])
@@ -182,8 +182,9 @@ def episode_learning_data(
     actions[:, GRIPPER_ACTION] = gripper_commands(ep, times + 0.5 * dt)
     return LearningEpisode(
         id=ep.id, task=ep.task, spec=spec, time=times, obs=obs, actions=actions, targets=targets,
+        states=np.array(rec.states),
         source=ep.meta.source, processed=is_processed(ep), parent=ep.meta.parent or "", n_samples=len(ep),
-        replay=result.to_dict(), states=np.array(rec.states, dtype=np.float64),
+        replay=result.to_dict(),
     ), result
 
 
@@ -286,8 +287,8 @@ def resample(le: LearningEpisode, control_dt: float) -> LearningEpisode:
     spec = spec_for(le.task, control_dt)
     return LearningEpisode(
         id=le.id, task=le.task, spec=spec, time=t_new, obs=obs, actions=actions, targets=targets, source=le.source,
-        processed=le.processed, parent=le.parent, n_samples=le.n_samples, replay=dict(le.replay),
         states=None if le.states is None else le.states[prev],
+        processed=le.processed, parent=le.parent, n_samples=le.n_samples, replay=dict(le.replay),
     )
 
 
