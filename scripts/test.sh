@@ -19,7 +19,7 @@ bash scripts/install_browser.sh
 # system installs for the real Fetch (issue 9):
 
 # separate venvs for export readers (issue 10):
-bash scripts/install_interop.sh
+bash scripts/install_interop.sh || echo "warning: .venv-interop (export readers) could not be made; tests/test_export_interop.py will fail" >&2
 
 # installs for generation / fan-out (issue 11):
 

@@ -263,3 +263,27 @@ def test_message_times_come_from_created_exactly():
     ep.meta.created = "yesterday"
     with pytest.raises(ExportError, match="created"):
         episode_start_ns(ep)
+
+
+def test_damaged_episode_is_dropped_and_a_failed_export_leaves_nothing(data, tmp_path):
+    with Dataset.open(data["raw"]) as ds:
+        eid = data["raw_ids"][0]  # the accepted take
+        path = ds.episode_path(eid)
+        good = path.read_bytes()
+        path.write_bytes(good[: len(good) // 3])  # damaged after the catalog saw it
+        try:
+            result = export_dataset(ds, "rosbag", tmp_path / "bags")
+            assert eid in result.dropped and "truncated" in result.dropped[eid] and len(result.episodes) == 2
+            assert sorted(p.stem for p in (tmp_path / "bags").iterdir()) == sorted(result.episodes)
+            # --accepted-only leaves only the damaged take: an error, and nothing half-written
+            with pytest.raises(ExportError, match="could be read"):
+                export_dataset(ds, "mcap", tmp_path / "mcap", accepted_only=True)
+            assert not (tmp_path / "mcap").exists()
+            (tmp_path / "empty").mkdir()
+            with pytest.raises(ExportError):
+                export_dataset(ds, "robomimic", tmp_path / "empty" / "x.hdf5", accepted_only=True)
+            with pytest.raises(ExportError):
+                export_dataset(ds, "lerobot", tmp_path / "empty", accepted_only=True)
+            assert (tmp_path / "empty").is_dir() and not any((tmp_path / "empty").iterdir())
+        finally:
+            path.write_bytes(good)

@@ -14,7 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ..dataset import Dataset
-from .common import ExportResult
+from .common import ExportResult, removed_on_failure
 from .errors import ExportError
 
 FORMATS: tuple[str, ...] = ("robomimic", "lerobot", "rosbag", "mcap")
@@ -38,17 +38,18 @@ def export_dataset(
         raise ExportError(f"--out {out} is inside the dataset {ds.path}; export somewhere else")
     if fps is not None and fmt != "lerobot":
         raise ExportError("--fps applies to the lerobot format only (the others keep their own timing)")
-    if fmt == "robomimic":
-        from .robomimic import export_robomimic
+    with removed_on_failure(out):  # a failed export leaves nothing half-written
+        if fmt == "robomimic":
+            from .robomimic import export_robomimic
 
-        return export_robomimic(ds, out, accepted_only=accepted_only, task=task, progress=progress)
-    if fmt == "lerobot":
-        from .lerobot import DEFAULT_FPS, export_lerobot
+            return export_robomimic(ds, out, accepted_only=accepted_only, task=task, progress=progress)
+        if fmt == "lerobot":
+            from .lerobot import DEFAULT_FPS, export_lerobot
 
-        return export_lerobot(ds, out, accepted_only=accepted_only, task=task, fps=DEFAULT_FPS if fps is None else fps, progress=progress)
-    from .ros_export import export_ros
+            return export_lerobot(ds, out, accepted_only=accepted_only, task=task, fps=DEFAULT_FPS if fps is None else fps, progress=progress)
+        from .ros_export import export_ros
 
-    return export_ros(ds, fmt, out, accepted_only=accepted_only, task=task, progress=progress)
+        return export_ros(ds, fmt, out, accepted_only=accepted_only, task=task, progress=progress)
 
 
 __all__ = ["FORMATS", "ExportError", "ExportResult", "export_dataset"]

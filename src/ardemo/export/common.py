@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import datetime as _dt
 import os
+import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -87,3 +90,23 @@ def prepare_output(path: Path, *, folder: bool) -> Path:
 def atomic_target(path: Path) -> Path:
     """A temporary sibling of ``path`` to write to before :func:`os.replace` puts it in place."""
     return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+
+
+@contextmanager
+def removed_on_failure(path: Path) -> Iterator[None]:
+    """If the block raises, remove what the export made at ``path``: a failed export leaves
+    nothing half-written. Only a ``path`` that was absent (removed) or an empty folder (emptied)
+    is touched; anything else that was there is left alone."""
+    path = Path(path)
+    existed = path.exists()
+    empty_dir = existed and path.is_dir() and not any(path.iterdir())
+    try:
+        yield
+    except BaseException:
+        victims = [path] if not existed else list(path.iterdir()) if empty_dir and path.is_dir() else []
+        for v in victims:
+            if v.is_dir() and not v.is_symlink():
+                shutil.rmtree(v, ignore_errors=True)
+            else:
+                v.unlink(missing_ok=True)
+        raise

@@ -70,7 +70,11 @@ def build_export_data(
     episodes, drops = build_learning_data(ds, ids, spec, progress=tick)
     dropped = {d.id: d.reason for d in drops}
     if not episodes:
-        raise ExportError(f"none of the {len(ids)} {task} episodes of {ds.path} replayed successfully, so there is nothing to export")
+        first = drops[0].reason if drops else "no data"
+        raise ExportError(
+            f"none of the {len(ids)} {task} episodes of {ds.path} became learning data, so there is nothing to export "
+            f"(episode {drops[0].id if drops else '?'}: {first.rstrip('.')})"
+        )
     return LearningExport(task, spec, episodes, dropped, skipped, Tracker(task).definition.description)
 
 

@@ -25,8 +25,6 @@ No videos (the state is low-dimensional).
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -174,15 +172,9 @@ def export_lerobot(
     """Export one task's episodes of ``ds`` as a LeRobot v3.0 dataset folder ``out`` at ``fps``."""
     if int(fps) != fps or not 1 <= fps <= 1000:
         raise ExportError(f"--fps must be a whole number of frames per second between 1 and 1000, got {fps}")
-    existed = Path(out).exists()
     out = prepare_output(Path(out), folder=True)
-    try:
-        data = build_export_data(ds, accepted_only=accepted_only, task=task, control_dt=1.0 / int(fps), progress=progress)
-        lengths = write_lerobot(data, out, int(fps), robot=ds.robot, source=str(ds.path))
-    except BaseException:  # remove what this export made (out was absent or empty)
-        for p in ([out] if not existed else list(out.iterdir())):
-            shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
-        raise
+    data = build_export_data(ds, accepted_only=accepted_only, task=task, control_dt=1.0 / int(fps), progress=progress)
+    lengths = write_lerobot(data, out, int(fps), robot=ds.robot, source=str(ds.path))
     files = sorted(p for p in out.rglob("*") if p.is_file())
     return ExportResult(
         format="lerobot", path=out, files=files, episodes=[le.id for le in data.episodes], samples=lengths,
