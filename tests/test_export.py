@@ -253,6 +253,20 @@ def test_mixed_tasks_need_a_task_for_learning_formats(tmp_path):
     ds.close()
 
 
+def test_processed_bag_marks_the_key_data_points(data, tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    with Dataset.open(data["processed"]) as ds:
+        result = export_dataset(ds, "rosbag", tmp_path / "bags")
+        ep = ds.load(result.episodes[0])
+    assert ep.keys is not None and len(ep.keys) > 2
+    with AnyReader([result.files[0]]) as reader:
+        keys = [(t, reader.deserialize(raw, c.msgtype).data) for c, t, raw in reader.messages() if c.topic == "/ardemo/key"]
+        times = [t for c, t, _ in reader.messages() if c.topic == "/joint_states"]
+    assert [k for _, k in keys] == ep.key_kind.tolist() and {2, 3} <= {k for _, k in keys}  # a grasp and a release
+    assert [t for t, _ in keys] == [times[i] for i in ep.keys]
+
+
 def test_message_times_come_from_created_exactly():
     from ardemo.dataset import EpisodeMeta
     from ardemo.sim.scripted import scripted_episode

@@ -17,6 +17,10 @@ topic                  type                        content
                        PoseStamped``               (m); orientation x, y, z, w (ROS order)
 ``/ardemo/gripper``    ``std_msgs/Bool``           per sample: True = closed (grasping)
 ``/ardemo/pinch``      ``std_msgs/Float32``        per sample where known: thumb–index distance (m)
+``/ardemo/key``        ``std_msgs/UInt8``          at each key data point of processed or
+                                                   annotated episodes (``/keys``): its kind, 1
+                                                   sharp turn ∩ dense, 2 grasp, 3 release, 4
+                                                   start/end (``/key_kind``)
 ``/ardemo/hand``       ``geometry_msgs/PoseArray`` per tracked sample of episodes that kept the
                                                    raw hand: one pose per tracked joint (the
                                                    ``/hand`` order: WebXR's 25 joints, or
@@ -50,6 +54,7 @@ TOPIC_JOINT_STATES = "/joint_states"
 TOPIC_EE_POSE = "/ardemo/ee_pose"
 TOPIC_GRIPPER = "/ardemo/gripper"
 TOPIC_PINCH = "/ardemo/pinch"
+TOPIC_KEY = "/ardemo/key"
 TOPIC_HAND = "/ardemo/hand"
 
 TOPIC_TYPES: dict[str, str] = {
@@ -58,6 +63,7 @@ TOPIC_TYPES: dict[str, str] = {
     TOPIC_EE_POSE: "geometry_msgs/PoseStamped",
     TOPIC_GRIPPER: "std_msgs/Bool",
     TOPIC_PINCH: "std_msgs/Float32",
+    TOPIC_KEY: "std_msgs/UInt8",
     TOPIC_HAND: "geometry_msgs/PoseArray",
 }
 """Every topic an exported bag can hold, with its ROS1 type."""
@@ -155,5 +161,8 @@ def episode_messages(ep: Episode) -> list[RosMessage]:
         if ep.hand is not None and bool(ep.tracked[i]) and np.all(np.isfinite(ep.hand[i])):
             joints = ep.hand[i].astype(np.float64)
             emit(TOPIC_HAND, t, PoseArray(header=header(i, HEADSET_FRAME), poses=[pose(j[:3], j[3:7]) for j in joints]))
+    if ep.keys is not None and ep.key_kind is not None:
+        for k, kind in zip(ep.keys, ep.key_kind):
+            emit(TOPIC_KEY, int(stamps[int(k)]), T["std_msgs/msg/UInt8"](data=int(kind)))
     out.sort(key=lambda e: (e[0], e[1]))
     return [m for _, _, m in out]
