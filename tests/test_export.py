@@ -253,6 +253,20 @@ def test_mixed_tasks_need_a_task_for_learning_formats(tmp_path):
     ds.close()
 
 
+def test_processed_bag_marks_the_key_data_points(data, tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    with Dataset.open(data["processed"]) as ds:
+        result = export_dataset(ds, "rosbag", tmp_path / "bags")
+        ep = ds.load(result.episodes[0])
+    assert ep.keys is not None and len(ep.keys) > 2
+    with AnyReader([result.files[0]]) as reader:
+        keys = [(t, reader.deserialize(raw, c.msgtype).data) for c, t, raw in reader.messages() if c.topic == "/ardemo/key"]
+        times = [t for c, t, _ in reader.messages() if c.topic == "/joint_states"]
+    assert [k for _, k in keys] == ep.key_kind.tolist() and {2, 3} <= {k for _, k in keys}  # a grasp and a release
+    assert [t for t, _ in keys] == [times[i] for i in ep.keys]
+
+
 def test_message_times_come_from_created_exactly():
     from ardemo.dataset import EpisodeMeta
     from ardemo.sim.scripted import scripted_episode
@@ -263,3 +277,27 @@ def test_message_times_come_from_created_exactly():
     ep.meta.created = "yesterday"
     with pytest.raises(ExportError, match="created"):
         episode_start_ns(ep)
+
+
+def test_damaged_episode_is_dropped_and_a_failed_export_leaves_nothing(data, tmp_path):
+    with Dataset.open(data["raw"]) as ds:
+        eid = data["raw_ids"][0]  # the accepted take
+        path = ds.episode_path(eid)
+        good = path.read_bytes()
+        path.write_bytes(good[: len(good) // 3])  # damaged after the catalog saw it
+        try:
+            result = export_dataset(ds, "rosbag", tmp_path / "bags")
+            assert eid in result.dropped and "truncated" in result.dropped[eid] and len(result.episodes) == 2
+            assert sorted(p.stem for p in (tmp_path / "bags").iterdir()) == sorted(result.episodes)
+            # --accepted-only leaves only the damaged take: an error, and nothing half-written
+            with pytest.raises(ExportError, match="could be read"):
+                export_dataset(ds, "mcap", tmp_path / "mcap", accepted_only=True)
+            assert not (tmp_path / "mcap").exists()
+            (tmp_path / "empty").mkdir()
+            with pytest.raises(ExportError):
+                export_dataset(ds, "robomimic", tmp_path / "empty" / "x.hdf5", accepted_only=True)
+            with pytest.raises(ExportError):
+                export_dataset(ds, "lerobot", tmp_path / "empty", accepted_only=True)
+            assert (tmp_path / "empty").is_dir() and not any((tmp_path / "empty").iterdir())
+        finally:
+            path.write_bytes(good)
