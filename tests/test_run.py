@@ -247,6 +247,18 @@ def test_process_and_replay_under_ray_land_in_one_dataset_and_failures_do_not_si
     assert sum(g["success"] for g in got) >= 6
 
 
+def test_generate_under_ray_writes_every_item_into_one_dataset(local_ray, raw, tmp_path):
+    from ardemo.dataset import Dataset
+    from ardemo.generate import generate_dataset
+
+    with Dataset.open(raw) as src, Dataset.create(tmp_path / "gen") as out:
+        source = src.ids()[0]
+        rep = generate_dataset(src, out, 3, episodes=[source], executor=local_ray)
+    assert rep.failures == [] and len(rep.results) == 3
+    rows = check_one_dataset(tmp_path / "gen", 3)
+    assert {r.parent for r in rows} == {source} and all(r.source == "generated" and r.verdict for r in rows)
+
+
 def test_closing_the_local_ray_stops_every_process_it_started(local_ray):
     from ardemo.run.ray_backend import _descendants
 

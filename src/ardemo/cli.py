@@ -350,6 +350,55 @@ def print_failures(what: str, failures: list[tuple[str, str]], limit: int = 10) 
     if len(failures) > limit:
         err_console.print(f"warning: {len(failures) - limit} more episodes {what}", markup=False, highlight=False)
 
+
+@app.command()
+def generate(
+    source: Path = typer.Argument(..., help="dataset holding the human source demonstrations"),
+    n: int = typer.Option(..., "--n", help="demonstrations to generate per source episode"),
+    out: Path = typer.Option(..., "--out", help="output dataset folder (created, or appended to)"),
+    task: Optional[str] = typer.Option(None, "--task", help="only this task's source episodes"),
+    episodes: Optional[list[str]] = typer.Option(None, "--episodes", help="source episode id (repeatable); default: every usable human episode"),
+    seed: int = typer.Option(0, "--seed", help="seed of the new scenes (and of the noise)"),
+    noise: float = typer.Option(0.0, "--noise", help="extra smooth noise on free-space segments, m"),
+    max_dtw: float = typer.Option(0.02, "--max-dtw", help="largest DTW RMS distance (m) to the aligned source path of a valid demonstration"),
+    accepted_only: bool = typer.Option(False, "--accepted-only", help="use only accepted source episodes (default: accepted and unreviewed)"),
+    workers: Optional[int] = typer.Option(None, "--workers", help=WORKERS_HELP),
+    ray: Optional[str] = typer.Option(None, "--ray", help=RAY_HELP),
+) -> None:
+    """Generate demonstrations from few: move each source into new scenes, re-solve IK, validate (both judges + DTW)."""
+    from .dataset import Dataset
+    from .generate import generate_dataset
+
+    if task is not None:
+        _check_task(task)
+    if n <= 0:
+        raise typer.BadParameter("must be a positive number of demonstrations per source.", param_hint="--n")
+    if out.resolve() == source.resolve():
+        raise typer.BadParameter("must differ from the source dataset.", param_hint="--out")
+    src = Dataset.open(source)
+    dst = Dataset.open_or_create(out, robot=src.robot)
+    n_src = len(episodes) if episodes else len([r for r in src.catalog(task) if r.source != "generated"])
+    with fanout(workers, ray, n * max(1, n_src)) as ex, progress_bar() as bar:
+        job = bar.add_task(f"generate {ex.describe()}", total=None)
+        report = generate_dataset(
+            src, dst, n, task=task, episodes=episodes, seed=seed, noise=noise, accepted_only=accepted_only, max_dtw=max_dtw, executor=ex,
+            progress=lambda done, total: bar.update(job, completed=done, total=total),
+        )
+    if report.skipped:
+        console.print(f"sources: {report.skipped}")
+    print_failures("could not be generated", [(f"{item.source_id} #{item.index}", error) for item, error in report.failures])
+    table = Table(title=f"{len(report.results)} generated from {len(report.sources)} source episodes → {dst.path}")
+    for col in ("task", "made", "ardemo", "gymnasium", "DTW", "valid", "rejected", "DTW mm"):
+        table.add_column(col, justify="left" if col == "task" else "right")
+    for r in report.summary_rows():
+        g = r["generated"]
+        table.add_row(
+            r["task"], str(g), f"{r['ardemo'] / g:.0%}", f"{r['gymnasium'] / g:.0%}", f"{r['dtw'] / g:.0%}",
+            f"{r['valid'] / g:.0%} ({r['valid']})", str(g - r["valid"]), f"{1000 * r['dtw_rms_median']:.1f}",
+        )
+    console.print(table)
+    console.print(f"episodes written to {dst.path} (rejected ones carry verdict 'rejected' and the reason)")
+
 # --- end of section ---
 
 
