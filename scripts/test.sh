@@ -10,6 +10,7 @@ EXTRAS="dev"
 # extras for generation / fan-out (issue 11):
 
 # extras for review / viewer (issue 12):
+EXTRAS="$EXTRAS,view"
 
 source "$(dirname "$0")/_venv.sh" "$EXTRAS"
 
