@@ -37,14 +37,22 @@ def _check_task(task: str) -> str:
     return task
 
 
-def catalog_table(ds, title: str | None = None) -> Table:
-    """A rich table of a dataset's catalog (one row per episode)."""
+def catalog_table(ds, title: str | None = None, verdict: str | None = None) -> Table:
+    """A rich table of a dataset's catalog (one row per episode; only those with ``verdict``
+    "accepted", "rejected" or "unreviewed" when given)."""
     table = Table(title=title or f"{ds.path}  ({len(ds)} episodes)")
-    for col in ("episode", "task", "source", "operator", "samples", "duration s", "complete", "parent"):
+    for col in ("episode", "task", "source", "operator", "samples", "duration s", "complete", "parent", "verdict"):
         table.add_column(col, justify="right" if col in ("samples", "duration s") else "left")
     for row in ds.catalog():
-        table.add_row(row.id, row.task, row.source, row.operator, str(row.n_samples), f"{row.duration_s:.2f}", "yes" if row.complete else "[red]no[/]", row.parent or "")
+        if verdict is not None and (row.verdict or "unreviewed") != verdict:
+            continue
+        table.add_row(row.id, row.task, row.source, row.operator, str(row.n_samples), f"{row.duration_s:.2f}", "yes" if row.complete else "[red]no[/]", row.parent or "", verdict_text(row.verdict))
     return table
+
+
+def verdict_text(verdict: str | None) -> str:
+    """A verdict for a rich table: green accepted, red rejected, dim unreviewed."""
+    return {"accepted": "[green]accepted[/]", "rejected": "[red]rejected[/]"}.get(verdict or "", "[dim]unreviewed[/]")
 
 
 @app.command()
@@ -66,19 +74,32 @@ def synth(
     ds = Dataset.open_or_create(out)
     start = len(ds.ids(task=task))
     config = DemonstratorConfig(noise=not no_noise) if no_noise else DemonstratorConfig()
-    with progress_bar() as bar:
+    from .review import QualityAssessor, assess_take, load_rules
+
+    rules = load_rules(ds.path)
+    with progress_bar() as bar, QualityAssessor() as qa:
         job = bar.add_task(f"synth {task}", total=n)
-        ids = synthesize_dataset(ds, task, n, seed=seed, config=config, start_index=start, progress=lambda k: bar.advance(job, k))
+        takes = []
+        ids = synthesize_dataset(ds, task, n, seed=seed, config=config, start_index=start, progress=lambda k: bar.advance(job, k),
+                                 on_take=lambda eid: takes.append(assess_take(ds, eid, qa, rules)))
     console.print(f"recorded {len(ids)} {task} episodes into {ds.path}")
+    auto = [t for t in takes if t.auto_rejected]
+    if auto:
+        console.print(f"the quality rules rejected {len(auto)}: " + "; ".join(f"{t.episode} ({t.verdict_reason})" for t in auto))
 
 
 @app.command()
-def info(dataset: Path = typer.Argument(..., help="dataset folder")) -> None:
+def info(
+    dataset: Path = typer.Argument(..., help="dataset folder"),
+    verdict: Optional[str] = typer.Option(None, "--verdict", help="only episodes that are accepted, rejected or unreviewed"),
+) -> None:
     """Print a dataset's catalog as a table; exit 1 if some episode file is damaged."""
     from .dataset import Dataset
 
+    if verdict is not None and verdict not in ("accepted", "rejected", "unreviewed"):
+        raise typer.BadParameter("choose accepted, rejected or unreviewed.", param_hint="--verdict")
     ds = Dataset.open(dataset)
-    console.print(catalog_table(ds))
+    console.print(catalog_table(ds, verdict=verdict))
     for problem in ds.problems:
         err_console.print(f"error: {problem}", markup=False, highlight=False)
     if ds.problems:
@@ -291,6 +312,106 @@ def serve(
 
 # --- review commands (issue 12: review, view) ---
 # (add this section's commands below this line)
+
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.0f}%"
+
+
+def review_table(rows: list[dict], title: str) -> Table:
+    """Episodes with their verdicts and quality flags (``ardemo review``)."""
+    table = Table(title=title)
+    cols = ("episode", "task", "source", "operator", "duration s", "verdict", "reason", "tracked", "reachable",
+            "IK p95 mm", "vel-limited", "success")
+    for c in cols:
+        table.add_column(c, justify="right" if c in ("duration s", "tracked", "reachable", "IK p95 mm", "vel-limited") else "left")
+    for r in rows:
+        q = r["quality"] or {}
+        ok = q.get("success")
+        table.add_row(
+            r["id"], r["task"], r["source"], r["operator"], f"{r['duration_s']:.1f}", verdict_text(r["verdict"]),
+            r["verdict_reason"], _pct(q.get("tracked_fraction")), _pct(q.get("reachable_fraction")),
+            "-" if q.get("ik_error_p95_m") is None else f"{1000 * q['ik_error_p95_m']:.1f}",
+            _pct(q.get("velocity_limited_fraction")),
+            "-" if ok is None else ("[green]yes[/]" if ok else "[red]no[/]"),
+        )
+    return table
+
+
+def _ids(values: list[str]) -> list[str]:
+    return [i.strip() for v in values for i in v.split(",") if i.strip()]
+
+
+@app.command()
+def review(
+    dataset: Path = typer.Argument(..., help="dataset folder"),
+    accept: list[str] = typer.Option([], "--accept", help="episode id to accept (repeat, or comma-separate)"),
+    reject: list[str] = typer.Option([], "--reject", help="episode id to reject (repeat, or comma-separate); needs --reason"),
+    clear: list[str] = typer.Option([], "--clear", help="episode id whose verdict to clear (back to unreviewed)"),
+    reason: str = typer.Option("", "--reason", help="why the episodes are rejected"),
+    by: str = typer.Option("", "--by", help="who judges (recorded with the verdict; default: $USER)"),
+    assess: bool = typer.Option(False, "--assess", help="compute the quality flags of episodes that have none (and apply the rules of DATASET/review.json)"),
+    task: Optional[str] = typer.Option(None, "--task", help="list only this task's episodes"),
+    operator: Optional[str] = typer.Option(None, "--operator", help="list only this operator's episodes"),
+    source: Optional[str] = typer.Option(None, "--source", help="list only episodes of this source"),
+    verdict: Optional[str] = typer.Option(None, "--verdict", help="list only accepted, rejected or unreviewed episodes"),
+) -> None:
+    """Judge takes: accept or reject them (with a reason); without flags, a table of the episodes
+    with their verdicts and quality flags."""
+    import os
+
+    from .dataset import Dataset
+    from .review import assess_missing, review_rows, set_verdicts
+
+    actions = [(v, _ids(x)) for v, x in (("accepted", accept), ("rejected", reject), (None, clear)) if x]
+    if len(actions) > 1:
+        raise typer.BadParameter("give one of --accept, --reject or --clear per call.", param_hint="--accept/--reject/--clear")
+    if reason and not reject:
+        raise typer.BadParameter("is only used with --reject.", param_hint="--reason")
+    ds = Dataset.open(dataset)
+    if assess:
+        with progress_bar() as bar:
+            job = bar.add_task("quality flags", total=len(ds.ids()))
+            done = assess_missing(ds, progress=lambda k: bar.advance(job, k))
+        auto = [t.episode for t in done if t.auto_rejected]
+        console.print(f"assessed {len(done)} episodes" + (f"; the rules rejected {len(auto)}: {', '.join(auto)}" if auto else ""))
+    if actions:
+        v, ids = actions[0]
+        set_verdicts(ds, ids, v, reason=reason, by=by or os.environ.get("USER", ""))
+        console.print(f"{v or 'cleared'}: {len(ids)} episode{'s' if len(ids) != 1 else ''} in {ds.path}")
+    rows = review_rows(ds, task=task, operator=operator, source=source, verdict=verdict)
+    if actions:
+        changed = set(actions[0][1])
+        rows = [r for r in rows if r["id"] in changed]
+    console.print(review_table(rows, f"{ds.path}  ({len(rows)} episodes)"))
+
+
+@app.command()
+def view(
+    target: Path = typer.Argument(..., help="dataset folder, or an episode file DATASET/episodes/<id>.h5"),
+    out: Optional[Path] = typer.Option(None, "--out", help=".rrd file to save (default: open a viewer where a display is, else save <name>.rrd here)"),
+    task: Optional[str] = typer.Option(None, "--task", help="only this task's episodes (datasets)"),
+    no_robot: bool = typer.Option(False, "--no-robot", help="skip the robot meshes (smaller file)"),
+) -> None:
+    """Look at episodes in Rerun: hand, EE path, key points, gripper, joints, scene and the robot, on each episode's own timeline."""
+    from .viz.rerun_log import quiet_rerun_env, require_rerun, view_episodes, view_target, viewer_available
+
+    if task is not None:
+        _check_task(task)
+    quiet_rerun_env()  # before rerun is imported: no analytics, nothing written to ~/.config/rerun
+    require_rerun()
+    ds, ids = view_target(target, task=task)
+    spawn = out is None and viewer_available()
+    if out is None and not spawn:
+        out = Path.cwd() / f"{ids[0] if target.suffix == '.h5' else ds.path.resolve().name}.rrd"
+    with progress_bar() as bar:
+        job = bar.add_task("log to Rerun", total=len(ids))
+        res = view_episodes((ds.load(i) for i in ids), out, spawn=spawn, recording_name=ds.name, robot=not no_robot,
+                            progress=lambda k: bar.advance(job, k))
+    if res["spawned"]:
+        console.print(f"sent {len(res['episodes'])} episodes to a Rerun viewer")
+    if res["out"]:
+        console.print(f"{len(res['episodes'])} episodes saved to {res['out']} (open it with: rerun {res['out']})")
 
 # --- end of section ---
 

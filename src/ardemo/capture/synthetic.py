@@ -72,10 +72,13 @@ def synthesize_dataset(
     config: DemonstratorConfig | None = None,
     start_index: int = 0,
     progress: Callable[[int], None] | None = None,
+    on_take: Callable[[str], object] | None = None,
 ) -> list[str]:
     """Record ``n`` synthetic episodes of ``task`` into ``dataset``; returns their ids.
 
-    ``progress`` is called with 1 after each episode (for a progress bar).
+    ``progress`` is called with 1 after each episode (for a progress bar). ``on_take`` is called
+    with each episode id once its take has ended (e.g. the review room's quality assessment,
+    which capture may not import: it replays in sim).
     """
     if n <= 0:
         raise ValueError("n must be positive")
@@ -84,6 +87,8 @@ def synthesize_dataset(
     for i in range(start_index, start_index + n):
         ids.append(record_synthetic_episode(task, episode_seed(task, seed, i), config, dataset=dataset, ik=ik))
         ik.reset()
+        if on_take is not None:
+            on_take(ids[-1])
         if progress is not None:
             progress(1)
     return ids

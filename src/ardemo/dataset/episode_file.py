@@ -288,11 +288,17 @@ VERDICT_ATTRS = ("verdict", "verdict_reason", "verdict_by", "verdict_at")
 """The root attributes of a review verdict (absent while unreviewed)."""
 
 
-def rewrite_root_attrs(path: Path, meta: EpisodeMeta, names: tuple[str, ...]) -> None:
+def rewrite_root_attrs(path: Path, meta: EpisodeMeta, names: tuple[str, ...], extra: dict[str, Any] | None = None) -> None:
     """Set the root attributes ``names`` of the episode file ``path`` from ``meta`` (removing those
     ``meta`` does not have), crash-safely: a copy is edited, fsynced and renamed over the file, so
-    a crash leaves the old or the new file whole. The datasets are copied byte for byte."""
+    a crash leaves the old or the new file whole. The datasets are copied byte for byte.
+
+    ``extra``: further root attributes to set, name -> value (e.g. the review room's ``quality``
+    JSON); they are added to ``names``."""
     attrs = meta_to_attrs(meta)
+    if extra:
+        attrs.update(extra)
+        names = (*names, *extra)
     tmp = tmp_path_for(path)
     try:
         shutil.copyfile(path, tmp)
