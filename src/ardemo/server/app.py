@@ -41,6 +41,7 @@ from ..robot.assets import fetch_mesh_dir
 from ..robot.urdf import fetch_urdf
 from . import protocol as P
 from .hub import Connection, HeadsetClient, ServerState
+from .review_api import review_routes
 from .workers import WorkerDied
 
 log = logging.getLogger("ardemo.server")
@@ -283,6 +284,8 @@ def create_app(state: ServerState) -> Starlette:
         Route("/", index),
         Route("/headset", page("headset.html")),
         Route("/console", page("console.html")),
+        Route("/review", page("episode.html")),  # the episode view (review_api.py)
+        *review_routes(state),
         Route("/robot/fetch.urdf", urdf),
         Route("/robot/meshes/{name}", mesh),
         Route("/api/health", health),

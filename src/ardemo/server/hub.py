@@ -33,6 +33,7 @@ from ..robot.fetch import ARM_JOINTS, HOME_JOINTS
 from ..robot.urdf import GRIP_LINK
 from . import protocol as P
 from .config import ServeConfig
+from .review_api import take_finished
 
 log = logging.getLogger("ardemo.server")
 
@@ -325,6 +326,7 @@ class ServerState:
         res = await self._record(client, action)
         eid = res.get("last_episode")
         if action in ("stop", "discard") and eid:
+            take_finished(self, eid)  # quality flags + pre-reject rules, on the pool (review_api)
             client.last_episode = eid
             client.takes.append(eid)
             self.takes.append(eid)
