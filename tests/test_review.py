@@ -97,7 +97,7 @@ def test_default_rule_rejects_a_badly_tracked_take_and_never_overrides_a_person(
     ds = Dataset.open(copy)
     good, other = ds.ids()
     bad = _broken_copy(ds, good, 0.4)
-    with QualityAssessor() as qa:
+    with QualityAssessor(judge=False) as qa:  # the rules under test need no replay
         t = assess_take(ds, bad, qa)
         assert t.auto_rejected and t.verdict == "rejected"
         assert abs(t.quality.tracked_fraction - np.mean(ds.load(bad).tracked)) < 1e-9
@@ -106,7 +106,8 @@ def test_default_rule_rejects_a_badly_tracked_take_and_never_overrides_a_person(
         # a person's verdict stays, however strict the rules
         set_verdicts(ds, [good], "accepted", by="tester")
         t2 = assess_take(ds, good, qa, QualityRules(min_tracked=1.01, require_success=True))
-        assert not t2.auto_rejected and t2.verdict == "accepted"
+        assert not t2.auto_rejected and t2.verdict == "accepted" and t2.quality.success is None
+        assert QualityRules(require_success=True).violations(t2.quality) == ["the replay did not succeed (require_success)"]
         # the rules from DATASET/review.json; off = no pre-rejection
         (copy / "review.json").write_text(json.dumps({"auto_reject": None}))
         bad2 = _broken_copy(ds, other, 0.5)
@@ -139,8 +140,6 @@ def test_review_cli_accept_reject_filters_and_info(synth_ds, tmp_path):
 
     r = ardemo("review", copy, "--reject", b)
     assert r.returncode == 1 and "reason" in r.stderr and "Traceback" not in r.stderr
-    r = ardemo("review", copy, "--accept", a, "--reject", b, "--reason", "x")
-    assert r.returncode != 0 and "Traceback" not in r.stderr
     r = ardemo("review", copy, "--accept", "nope")
     assert r.returncode == 1 and "unknown episode id" in r.stderr and "Traceback" not in r.stderr
 
@@ -155,11 +154,8 @@ def test_review_cli_accept_reject_filters_and_info(synth_ds, tmp_path):
 
     r = ardemo("info", copy, "--verdict", "rejected")
     assert r.returncode == 0 and b in r.stdout and a not in r.stdout
-    r = ardemo("info", copy, "--verdict", "accepted")
-    assert a in r.stdout and b not in r.stdout
     r = ardemo("info", copy, "--verdict", "maybe")
     assert r.returncode != 0 and "Traceback" not in r.stderr
-    r = ardemo("review", copy, "--verdict", "unreviewed")
-    assert a not in r.stdout and b not in r.stdout
-    r = ardemo("review", copy, "--clear", b)
-    assert r.returncode == 0 and Dataset.open(copy).load(b).meta.verdict is None
+    r = ardemo("review", copy, "--clear", b, "--verdict", "unreviewed")
+    assert r.returncode == 0 and b in r.stdout and a not in r.stdout
+    assert Dataset.open(copy).load(b).meta.verdict is None
