@@ -263,7 +263,10 @@ def view_episodes(
             raise ViewError(f"cannot write {out}: {e.strerror or e}") from None
         sinks.append(rr.FileSink(str(out)))
     if spawn:
-        rr.spawn(connect=False, hide_welcome_screen=True)
+        exe = viewer_executable()
+        if exe is None:
+            raise ViewError("no Rerun viewer executable found (it comes with rerun-sdk); save an .rrd with --out instead.")
+        rr.spawn(connect=False, hide_welcome_screen=True, executable_path=exe)
         sinks.append(rr.GrpcSink())
     rec.set_sinks(*sinks)
     rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -302,6 +305,21 @@ def view_target(path: str | os.PathLike[str], task: str | None = None) -> tuple[
     return ds, ids
 
 
+def viewer_executable() -> str | None:
+    """The Rerun viewer binary: the one shipped in the ``rerun_cli`` package, else ``rerun`` on PATH."""
+    import shutil
+
+    try:
+        import rerun_cli
+
+        exe = Path(rerun_cli.__file__).parent / "rerun"
+        if exe.is_file():
+            return str(exe)
+    except ImportError:
+        pass
+    return shutil.which("rerun")
+
+
 def viewer_available() -> bool:
-    """Whether a Rerun viewer window can be shown here (a display is set)."""
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    """Whether a Rerun viewer window can be shown here: a display is set and the viewer exists."""
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) and viewer_executable() is not None
