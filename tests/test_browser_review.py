@@ -14,7 +14,7 @@ import urllib.request
 import numpy as np
 import pytest
 
-from ardemo.capture.synthetic import synthesize_dataset
+from ardemo.demonstrator import synthesize_dataset
 from ardemo.dataset import Dataset
 from ardemo.review import QualityAssessor, assess_take
 from ardemo.server.config import ServeConfig

@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from ardemo.capture.synthetic import synthesize_dataset
+from ardemo.demonstrator import synthesize_dataset
 from ardemo.dataset import Dataset
 
 rr = pytest.importorskip("rerun", reason="the view extra (rerun-sdk) is not installed")

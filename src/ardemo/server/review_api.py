@@ -8,10 +8,10 @@
                                                    "reason": str, "by": str}``
     ``GET  /api/review/episodes/{id}/video``       its replay video (``DATASET/videos/<id>.mp4``)
 
-The ``/api`` routes need the pairing token like the rest of ``/api/*`` (``?token=`` or the
-``X-Ardemo-Token`` header). Blocking work (file reads, verdict rewrites, the quality replay) runs
+The ``/api`` routes pass the server's guard like the rest of ``/api/*`` (Host and Origin checks,
+the pairing token: ``?token=`` or the ``X-Ardemo-Token`` header). Blocking work (file reads, verdict rewrites, the quality replay) runs
 on the server's pool, off the event loop. ``state`` is the server's shared state: this module uses
-only its ``dataset``, ``authorized(token)``, ``run(fn, *args)`` and ``episodes_version``.
+only its ``dataset``, ``run(fn, *args)`` and ``episodes_version``.
 """
 
 from __future__ import annotations
@@ -22,33 +22,35 @@ from typing import Any
 
 from starlette.requests import Request
 from starlette.responses import FileResponse, JSONResponse, Response
-from starlette.routing import Route
+from starlette.routing import BaseRoute, Route
 
 from ..errors import ArdemoError
 from ..review import assess_take, review_rows, set_verdicts
 from ..review.viewer import episode_view, filter_options, video_path
+from . import protocol as P
 
 log = logging.getLogger("ardemo.server.review")
 
 
-def _token(request: Request) -> str | None:
-    return request.query_params.get("token") or request.headers.get("x-ardemo-token")
+def _json(obj: Any, status_code: int = 200) -> Response:
+    return Response(P.dumps(obj), status_code=status_code, media_type="application/json")
 
 
-def review_routes(state: Any) -> list[Route]:
-    """The review API's routes (the page route is added by the app, which serves its pages)."""
+def review_routes(state: Any, guard: Any) -> list[BaseRoute]:
+    """The review API's route group (``app.ROUTE_GROUPS``): every route behind ``guard.http``
+    (Host, Origin, pairing token; the verdict POST as a mutating call). The page itself,
+    ``/review``, is served with the other pages."""
 
-    def guarded(fn):
+    def guarded(fn, mutating: bool = False):
         async def endpoint(request: Request) -> Response:
-            if not state.authorized(_token(request)):
-                return JSONResponse({"error": "a valid pairing token is required (the ?token= of the printed URL)."}, status_code=403)
             try:
                 return await fn(request)
             except ArdemoError as exc:
                 status = 404 if "unknown episode" in str(exc) else 400
                 return JSONResponse({"error": str(exc)}, status_code=status)
 
-        return endpoint
+        endpoint.__name__ = fn.__name__
+        return guard.http(endpoint, mutating=mutating)
 
     async def list_episodes(request: Request) -> Response:
         q = request.query_params
@@ -59,10 +61,10 @@ def review_routes(state: Any) -> list[Route]:
             shown = review_rows(state.dataset, **filters) if any(filters.values()) else every
             return {"episodes": shown, "filters": filter_options(every), "episodes_version": state.episodes_version}
 
-        return JSONResponse(await state.run(work))
+        return _json(await state.run(work))
 
     async def one_episode(request: Request) -> Response:
-        return JSONResponse(await state.run(episode_view, state.dataset, request.path_params["id"]))
+        return _json(await state.run(episode_view, state.dataset, request.path_params["id"]))
 
     async def set_verdict(request: Request) -> Response:
         eid = request.path_params["id"]
@@ -83,7 +85,7 @@ def review_routes(state: Any) -> list[Route]:
 
         out = await state.run(work)
         state.episodes_version += 1
-        return JSONResponse(out)
+        return _json(out)
 
     async def video(request: Request) -> Response:
         p = video_path(state.dataset, request.path_params["id"]) if "/" not in request.path_params["id"] else None
@@ -94,7 +96,7 @@ def review_routes(state: Any) -> list[Route]:
     return [
         Route("/api/review/episodes", guarded(list_episodes)),
         Route("/api/review/episodes/{id}", guarded(one_episode)),
-        Route("/api/review/episodes/{id}/verdict", guarded(set_verdict), methods=["POST"]),
+        Route("/api/review/episodes/{id}/verdict", guarded(set_verdict, mutating=True), methods=["POST"]),
         Route("/api/review/episodes/{id}/video", guarded(video)),
     ]
 
