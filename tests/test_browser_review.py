@@ -34,6 +34,10 @@ def server(tmp_path_factory):
     ep = ds.load(ds.ids()[1])  # unknown pinch values (NaN in the file) must reach the browser as null
     ep.pinch[::7] = np.nan
     ds.write_episode(ep, overwrite=True)
+    import imageio.v2 as imageio  # a stand-in replay video of the first episode (ardemo replay --video writes these)
+
+    (path / "videos").mkdir()
+    imageio.mimwrite(path / "videos" / f"{ds.ids()[0]}.mp4", [np.full((64, 64, 3), 40 * i, np.uint8) for i in range(5)], fps=5)
     ds.close()
     srv = LiveServer(ServeConfig(dataset=path, task="pick_place", port=0, ros_tcp_port=None, token=TOKEN))
     srv.start()
@@ -63,6 +67,10 @@ def test_review_api_needs_the_token_and_never_sends_nan(server):
     assert {e["kind"] for e in body["events"]} == {"grasp", "release"}
     assert _get(f"{base}/api/review/episodes/nope?token={TOKEN}")[0] == 404
     assert _get(f"{base}/api/review/episodes/{eid}/video?token={TOKEN}")[0] == 404  # none rendered
+    first = server.state.dataset.ids()[0]
+    with urllib.request.urlopen(f"{base}/api/review/episodes/{first}/video?token={TOKEN}", timeout=30) as r:
+        assert r.status == 200 and r.headers["content-type"] == "video/mp4" and len(r.read()) > 100
+    assert body["video"] is False and json.loads(_get(f"{base}/api/review/episodes/{first}?token={TOKEN}")[1])["video"] is True
     req = urllib.request.Request(f"{base}/api/review/episodes/{eid}/verdict?token={TOKEN}", data=b'{"verdict": "rejected"}',
                                  headers={"Content-Type": "application/json"}, method="POST")
     with pytest.raises(urllib.error.HTTPError) as err:
@@ -84,6 +92,7 @@ def test_episode_view_scrub_reject_reload_and_keyboard(server, browser, tmp_path
     ep = ds.load(first)
     assert page.evaluate("window.__episode.data.n_samples") == len(ep)
     assert page.locator("#quality").inner_text().count("%") >= 3  # the flags computed at the end of the take
+    page.wait_for_function("document.getElementById('video').readyState >= 1", timeout=20000)  # its replay video
 
     # scrub: the twin takes the recorded joints of that sample
     k = len(ep) // 2
