@@ -12,6 +12,7 @@ EXTRAS="$EXTRAS,learn"
 EXTRAS="$EXTRAS,ray"
 
 # extras for review / viewer (issue 12):
+EXTRAS="$EXTRAS,view"
 
 source "$(dirname "$0")/_venv.sh" "$EXTRAS"
 

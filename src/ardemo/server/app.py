@@ -13,6 +13,7 @@ Routes:
     ``GET /api/state``          session state (what the console shows)
     ``GET /api/episodes``       the dataset's episode list
     ``POST /api/record``        ``{"action": "start"|"stop"|"discard", "session": id?}``
+    ``GET /review``, ``/api/review/*``  the episode view and the review API (``review_api.py``)
     ``WS  /ws``                 the session protocol (``docs/protocol.md``)
 
 Routes come in groups (:data:`ROUTE_GROUPS`: pages, robot, api, ws), mounted in one place by
@@ -50,6 +51,7 @@ from . import protocol as P
 from .errors import CaptureFailed, SessionLost
 from .guard import Guard, HostCheck
 from .host import HeadsetClient, SessionHost
+from .review_api import review_routes
 
 log = logging.getLogger("ardemo.server")
 
@@ -155,6 +157,7 @@ def page_routes(state: SessionHost, guard: Guard) -> list[BaseRoute]:
         Route("/", index),
         Route("/headset", page("headset.html")),
         Route("/console", page("console.html")),
+        Route("/review", page("episode.html")),  # the episode view (review_api.py)
         Mount("/js", app=StaticFiles(directory=WEB_DIR / "js"), name="js"),
         Mount("/css", app=StaticFiles(directory=WEB_DIR / "css"), name="css"),
         *vendor,
@@ -360,7 +363,7 @@ def ws_routes(state: SessionHost, guard: Guard) -> list[BaseRoute]:
     return [WebSocketRoute("/ws", ws_endpoint)]
 
 
-ROUTE_GROUPS: list[RouteGroup] = [page_routes, robot_routes, api_routes, ws_routes]
+ROUTE_GROUPS: list[RouteGroup] = [page_routes, robot_routes, api_routes, review_routes, ws_routes]
 """Every route group of the app, mounted in this order (add a group here to extend the app)."""
 
 
