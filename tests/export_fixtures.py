@@ -3,7 +3,7 @@ Algorithm 1 (irregular sample times), with verdicts so the selection rules are e
 
 from pathlib import Path
 
-from ardemo.capture.synthetic import synthesize_dataset
+from ardemo.demonstrator.record import synthesize_dataset
 from ardemo.dataset import Dataset
 from ardemo.processing import process_dataset
 

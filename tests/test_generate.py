@@ -22,7 +22,7 @@ ARDEMO = str(Path(sys.executable).with_name("ardemo"))
 
 @pytest.fixture(scope="module")
 def source(tmp_path_factory):
-    from ardemo.capture.synthetic import synthesize_dataset
+    from ardemo.demonstrator.record import synthesize_dataset
 
     path = tmp_path_factory.mktemp("gen") / "human"
     with Dataset.create(path) as ds:

@@ -145,7 +145,7 @@ ARDEMO = str(Path(sys.executable).with_name("ardemo"))
 @pytest.fixture(scope="module")
 def raw(tmp_path_factory):
     """A dataset of four synthetic reach3 demonstrations (recorded through the live pipeline)."""
-    from ardemo.capture.synthetic import synthesize_dataset
+    from ardemo.demonstrator.record import synthesize_dataset
     from ardemo.dataset import Dataset
 
     path = tmp_path_factory.mktemp("jobs") / "raw"
