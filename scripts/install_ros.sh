@@ -23,10 +23,28 @@ else
   DIST="$(python3 -c 'import rospy, os; print(os.path.dirname(os.path.dirname(rospy.__file__)))')"
 fi
 if [ -x .venv/bin/python ]; then
-  SITE="$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')"
-  # appended after the venv's own site-packages, so the venv's packages keep precedence
-  echo "$DIST" > "$SITE/ardemo-ros.pth"
-  .venv/bin/python -c "import rospy, actionlib, genpy, rosgraph" \
+  # Not the whole of $DIST on sys.path: Debian's compiled modules (e.g. _cffi_backend) would then
+  # shadow the venv's own in processes that put .pth paths first (Ray workers do: "Version
+  # mismatch" from cffi). Instead a folder of links to what $DIST has and the venv lacks.
+  .venv/bin/python - "$DIST" <<'PY'
+import os, shutil, sys, sysconfig
+dist = sys.argv[1]
+site = sysconfig.get_paths()["purelib"]
+links = os.path.join(os.path.dirname(site), "ardemo-ros-site")
+shutil.rmtree(links, ignore_errors=True)
+os.makedirs(links)
+def module(name):  # "_cffi_backend.cpython-311-x86_64-linux-gnu.so" -> "_cffi_backend"; "yaml" -> "yaml"
+    return name.split(".")[0].split("-")[0].lower()
+have = {module(n) for n in os.listdir(site)}
+for name in sorted(os.listdir(dist)):
+    if name.startswith((".", "__pycache__")) or name.endswith(".pth") or module(name) in have:
+        continue
+    os.symlink(os.path.join(dist, name), os.path.join(links, name))
+# appended after the venv's own site-packages; nothing in it has a name the venv already has
+with open(os.path.join(site, "ardemo-ros.pth"), "w") as f:
+    f.write(links + "\n")
+PY
+  .venv/bin/python -c "import rospy, actionlib, genpy, rosgraph, rosbag" \
     || { echo "error: rospy is not importable from .venv after the install" >&2; exit 1; }
 fi
 command -v rosmaster >/dev/null || { echo "error: rosmaster is not on PATH after the install" >&2; exit 1; }
