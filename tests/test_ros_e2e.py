@@ -217,5 +217,16 @@ def test_ctrl_c_mid_trajectory_stops_the_arm_within_0_2_s(processed, tmp_path):
     after = wall >= t_sigint + 0.2
     assert after.sum() > 50
     assert np.max(np.abs(q[after] - q[-1])) < 0.005  # and has stood still from 0.2 s after it
+    # latency: SIGINT -> the stop goal ends the trajectory (wall clock); settling: then until every joint
+    # moves slower than 0.02 rad/s for good (robot time, immune to the simulation's catch-up bursts)
+    active = tr["goal_active"] > 0
+    ended = np.flatnonzero(~active & (wall >= t_sigint - 0.02))
+    assert ended.size, "the trajectory goal never ended"
+    k = ended[0]
+    moving = np.flatnonzero(speed > 0.02)
+    rest = max(k, moving[-1] + 1) if moving.size else k
+    latency, settle = wall[k] - t_sigint, tr["t"][rest] - tr["t"][k]
+    print(f"Ctrl-C: stop goal took effect {latency:.3f} s after SIGINT, arm at rest {settle:.3f} s later")
+    assert latency + settle <= 0.2
     ep = Dataset.open(processed).load(Path(ep_file).stem)
     assert np.max(np.abs(L.wrap_to_pi(q[-1] - ep.joints[-1]))) > 0.05  # it stopped short of the end

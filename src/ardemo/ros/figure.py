@@ -31,6 +31,9 @@ def plot_trace(path: str | Path, out: str | Path, scene: str | None = None, titl
     cols, scenes = read_trace(path)
     scene = scenes[-1] if scene is None else scene
     sel = np.array([s == scene for s in scenes])
+    act = np.flatnonzero(sel & (cols["goal_active"] > 0))
+    if act.size:  # up to 2 s after the last arm goal of the scene
+        sel &= cols["t"] <= cols["t"][act[-1]] + 2.0
     t = cols["t"][sel] - cols["t"][sel][0]
     fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True, gridspec_kw={"height_ratios": [3, 1.3]})
     colours = plt.cm.tab10(np.arange(7))
@@ -40,14 +43,14 @@ def plot_trace(path: str | Path, out: str | Path, scene: str | None = None, titl
         axes[0].plot(t, m, "-", color=colours[j], lw=1.0, alpha=0.8, label=name.removesuffix("_joint"))
         axes[1].plot(t, np.degrees(m - d), color=colours[j], lw=0.9)
     axes[0].set_ylabel("joint (rad)\n-- commanded, — measured")
-    axes[0].legend(ncol=4, fontsize=8, loc="upper right")
+    axes[0].legend(ncol=7, fontsize=7.5, loc="lower center", bbox_to_anchor=(0.5, 1.0), frameon=False)
     axes[1].set_ylabel("measured − commanded (°)")
     axes[1].set_xlabel("simulated time since the scene was placed (s)")
     active = cols["goal_active"][sel] > 0
     for ax in axes:
         ax.fill_between(t, 0, 1, where=active, color="0.9", transform=ax.get_xaxis_transform(), zorder=0)
         ax.grid(alpha=0.3)
-    axes[0].set_title(title or f"sim-fetch: {scene} (grey: an arm goal is active)")
+    fig.suptitle(title or f"sim-fetch: {scene} (grey: an arm goal is active)")
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -154,7 +154,7 @@ class SimFetch:
         self.tracker.update(self.sim)
         self.arm = TrajectoryController(self.sim.joints())
         self.gripper = GripperController()
-        self._gripper_pos = L.GRIPPER_OPEN
+        self._apply_gripper()  # open, full force
 
     # -- events (taken on the simulation thread between ticks) ----------------------------------
     def _handle(self, kind: str, item: Any) -> None:
