@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import queue
 import signal
 import time as _time
@@ -160,7 +159,7 @@ class SimFetch:
     def _handle(self, kind: str, item: Any) -> None:
         m = self.msgs
         if kind == "scene":
-            for gh, what in ((self.arm_gh, "arm"), (self.grip_gh, "gripper")):
+            for gh in (self.arm_gh, self.grip_gh):
                 if gh is not None:
                     gh.set_aborted(None, "the scene was reloaded")
             self.arm_gh = self.grip_gh = None
