@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import queue
 import signal
 import time as _time
@@ -154,13 +153,13 @@ class SimFetch:
         self.tracker.update(self.sim)
         self.arm = TrajectoryController(self.sim.joints())
         self.gripper = GripperController()
-        self._gripper_pos = L.GRIPPER_OPEN
+        self._apply_gripper()  # open, full force
 
     # -- events (taken on the simulation thread between ticks) ----------------------------------
     def _handle(self, kind: str, item: Any) -> None:
         m = self.msgs
         if kind == "scene":
-            for gh, what in ((self.arm_gh, "arm"), (self.grip_gh, "gripper")):
+            for gh in (self.arm_gh, self.grip_gh):
                 if gh is not None:
                     gh.set_aborted(None, "the scene was reloaded")
             self.arm_gh = self.grip_gh = None
