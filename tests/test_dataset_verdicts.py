@@ -113,6 +113,8 @@ def test_an_old_catalog_without_the_verdict_column_is_upgraded_in_place(tmp_path
     d.write_episode(make_episode(1, n=30, eid="push-a"))
     d.close()
     db = sqlite3.connect(tmp_path / "old" / "catalog.sqlite")
+    db.execute("DROP INDEX episodes_scan")  # old catalogs had neither this index nor the columns below
+    db.execute("ALTER TABLE episodes DROP COLUMN checks")
     db.execute("ALTER TABLE episodes DROP COLUMN verdict_reason")
     db.execute("ALTER TABLE episodes DROP COLUMN verdict")
     db.commit()

@@ -61,7 +61,7 @@ def test_object_centric_segments_move_with_the_block_and_keep_the_human_offset(s
     task = get_task("pick_place")
     scene = new_scene(task, seg.structure, np.random.default_rng(7))
     assert np.linalg.norm(scene["block_pos"] - ep.scene["block_pos"]) > 0.01
-    gen, path = generate_episode(ep, seg, scene)
+    gen, path, _ = generate_episode(ep, seg, scene)
     assert path.kinds[1:3] == ("object", "object") and path.kinds[0] == "free"  # approach+grasp ride on the block
     assert gen.meta.source == "generated" and gen.meta.parent == ep.id
     grasp_src = ep.ee_pos[seg.keys[2]] - ep.scene["block_pos"]
@@ -71,7 +71,7 @@ def test_object_centric_segments_move_with_the_block_and_keep_the_human_offset(s
     release_new = gen.ee_pos[gen.keys[gen.key_kind == 3][0]] - scene["goal_pos"]
     assert np.linalg.norm(release_new - release_src) < 0.005
     assert np.all(np.diff(gen.time) > 0) and abs(np.median(np.diff(gen.time)) - np.median(np.diff(ep.time))) < 1e-9
-    assert float(np.max(gen.ik_error)) < 0.01
+    assert float(np.max(gen.ik_error)) < 0.01  # retimed where the arm could not keep up
 
 
 def test_generate_dataset_validates_everything_and_keeps_the_rejected(source, tmp_path):

@@ -38,12 +38,15 @@ def _check_task(task: str) -> str:
     return task
 
 
-def catalog_table(ds, title: str | None = None) -> Table:
-    """A rich table of a dataset's catalog (one row per episode)."""
-    table = Table(title=title or f"{ds.path}  ({len(ds)} episodes)")
+def catalog_table(ds, title: str | None = None, limit: int | None = None) -> Table:
+    """A rich table of a dataset's catalog (one row per episode; the first ``limit`` ones)."""
+    total = len(ds)
+    table = Table(title=title or f"{ds.path}  ({total} episodes)")
+    if limit is not None and total > limit:
+        table.caption = f"the first {limit} of {total} episodes (--limit 0 shows all)"
     for col in ("episode", "task", "source", "operator", "samples", "duration s", "complete", "parent"):
         table.add_column(col, justify="right" if col in ("samples", "duration s") else "left")
-    for row in ds.catalog():
+    for row in ds.catalog(limit=limit):
         table.add_row(row.id, row.task, row.source, row.operator, str(row.n_samples), f"{row.duration_s:.2f}", "yes" if row.complete else "[red]no[/]", row.parent or "")
     return table
 
@@ -74,12 +77,17 @@ def synth(
 
 
 @app.command()
-def info(dataset: Path = typer.Argument(..., help="dataset folder")) -> None:
-    """Print a dataset's catalog as a table; exit 1 if some episode file is damaged."""
+def info(
+    dataset: Path = typer.Argument(..., help="dataset folder"),
+    limit: int = typer.Option(50, "--limit", help="episodes listed one per row (0 = all); the summary always covers all"),
+    check: bool = typer.Option(False, "--check", help="check every episode file, even in a large folder unchanged since its last check"),
+) -> None:
+    """Print a dataset's catalog as a table and a summary (human vs generated, verdicts, validation); exit 1 if some episode file is damaged."""
     from .dataset import Dataset
 
-    ds = Dataset.open(dataset)
-    console.print(catalog_table(ds))
+    ds = Dataset.open(dataset, full_check=check)
+    console.print(catalog_table(ds, limit=limit or None))
+    console.print(summary_table(ds))
     for problem in ds.problems:
         err_console.print(f"error: {problem}", markup=False, highlight=False)
     if ds.problems:
@@ -327,8 +335,11 @@ RAY_HELP = "fan out on Ray: 'local' starts one on this machine (loopback), or th
 @contextmanager
 def fanout(workers: Optional[int], ray: Optional[str], n_items: int):
     """The executor of ``--workers``/``--ray`` for a job of ``n_items`` (a job of one item runs
-    in this process unless asked otherwise); its errors become one sentence and exit 1."""
+    in this process unless asked otherwise); its errors become one sentence and exit 1. SIGTERM
+    cancels the job like Ctrl-C (the workers are stopped; what finished is kept)."""
     from .run import RunError, make_executor
+
+    import signal
 
     if ray is None and workers is None and n_items <= 1:
         workers = 1
@@ -337,10 +348,33 @@ def fanout(workers: Optional[int], ray: Optional[str], n_items: int):
     except RunError as e:
         err_console.print(f"error: {e}", markup=False, highlight=False)
         raise typer.Exit(1)
+
+    def on_term(signum, frame):  # a scheduler's SIGTERM stops the job as Ctrl-C does
+        raise KeyboardInterrupt
+
+    before = signal.signal(signal.SIGTERM, on_term)
     try:
         yield ex
     finally:
         ex.close()
+        signal.signal(signal.SIGTERM, before)
+
+
+def summary_table(ds) -> Table:
+    """Per task and source: episodes, verdicts and, for generated ones, the validation rates."""
+    table = Table(title="summary (human vs generated)")
+    table.caption = "valid: generated ones passing ardemo's judge, the gymnasium judge, DTW, and all three"
+    cols = ("task", "source", "n", "done", "acc", "rej", "unrev", "ardemo", "gym", "DTW", "valid")
+    for c in cols:
+        table.add_column(c, justify="left" if c in ("task", "source") else "right")
+    for r in ds.summary():
+        v = r["validated"]
+        rate = (lambda k: f"{r[k] / v:.0%}" if v else "-")
+        table.add_row(
+            r["task"], r["source"], str(r["episodes"]), str(r["complete"]), str(r["accepted"]), str(r["rejected"]), str(r["unreviewed"]),
+            rate("ardemo_ok"), rate("gymnasium_ok"), rate("dtw_ok"), rate("valid"),
+        )
+    return table
 
 
 def print_failures(what: str, failures: list[tuple[str, str]], limit: int = 10) -> None:
@@ -362,6 +396,7 @@ def generate(
     noise: float = typer.Option(0.0, "--noise", help="extra smooth noise on free-space segments, m"),
     max_dtw: float = typer.Option(0.02, "--max-dtw", help="largest DTW RMS distance (m) to the aligned source path of a valid demonstration"),
     accepted_only: bool = typer.Option(False, "--accepted-only", help="use only accepted source episodes (default: accepted and unreviewed)"),
+    figure: Optional[Path] = typer.Option(None, "--figure", help="PNG of the sources with (up to 12 per task of) their generated paths"),
     workers: Optional[int] = typer.Option(None, "--workers", help=WORKERS_HELP),
     ray: Optional[str] = typer.Option(None, "--ray", help=RAY_HELP),
 ) -> None:
@@ -398,6 +433,10 @@ def generate(
         )
     console.print(table)
     console.print(f"episodes written to {dst.path} (rejected ones carry verdict 'rejected' and the reason)")
+    if figure is not None:
+        from .viz import plot_generated
+
+        console.print(f"figure written to {plot_generated(src, dst, figure)}")
 
 # --- end of section ---
 

@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -44,16 +44,38 @@ CREATE TABLE IF NOT EXISTS episodes (
     file_size INTEGER,
     file_mtime_ns INTEGER,
     verdict TEXT,
-    verdict_reason TEXT NOT NULL DEFAULT ''
+    verdict_reason TEXT NOT NULL DEFAULT '',
+    checks INTEGER
 );
 CREATE INDEX IF NOT EXISTS episodes_order ON episodes (created, id);
 CREATE INDEX IF NOT EXISTS episodes_task ON episodes (task, created, id);
+CREATE TABLE IF NOT EXISTS folder_state (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
+
+_SCAN_INDEX_SQL = """CREATE INDEX IF NOT EXISTS episodes_scan
+    ON episodes (recording, created, id, task, complete, verdict, source, checks)"""
+"""A covering index for ``ids()``/``usage()``/``summary()``: one index-only scan in catalog order
+answers them with any filter (10^5 rows in tens of ms), no table lookups. Made after the
+verdict columns exist (old catalogs get them first)."""
 
 _COLS = "id, task, source, operator, n_samples, duration_s, complete, parent, created, metrics, recording, verdict, verdict_reason"
 
-_ADDED_COLUMNS = {"verdict": "TEXT", "verdict_reason": "TEXT NOT NULL DEFAULT ''"}
+_ADDED_COLUMNS = {"verdict": "TEXT", "verdict_reason": "TEXT NOT NULL DEFAULT ''", "checks": "INTEGER"}
 """Columns added after the first catalogs were written: added in place when an old catalog opens."""
+
+CHECK_BITS = {"ardemo_success": 1, "gymnasium_success": 2, "dtw_ok": 4, "valid": 8}
+"""Bits of the ``checks`` column: which validation checks a generated episode passed (from the
+``validation`` of its file's ``generation`` attribute; NULL = not validated). A column, not JSON,
+so that ``summary()`` of 10^5 rows is one index-only scan."""
+
+
+def validation_checks(generation: dict[str, Any] | None) -> int | None:
+    """The ``checks`` bits of an episode's ``generation`` attribute (None without a validation)."""
+    v = (generation or {}).get("validation") if isinstance(generation, dict) else None
+    if not isinstance(v, dict):
+        return None
+    return sum(bit for key, bit in CHECK_BITS.items() if v.get(key) is True)
+
 
 UNREVIEWED = "unreviewed"
 """``verdict`` filter value for episodes without a verdict."""
@@ -79,9 +101,9 @@ class CatalogRow:
     verdict_reason: str = ""
 
 
-@dataclass(frozen=True)
-class FileStamp:
-    """What the catalog remembers about a final file, to notice when it changed."""
+class FileStamp(NamedTuple):
+    """What the catalog remembers about a final file, to notice when it changed (a tuple: a
+    catalog of 10^5 rows makes 10^5 of them at every open)."""
 
     recording: bool
     size: int | None
@@ -135,6 +157,7 @@ class Catalog:
                 for col, decl in _ADDED_COLUMNS.items():
                     if col not in have:
                         db.execute(f"ALTER TABLE episodes ADD COLUMN {col} {decl}")
+                db.execute(_SCAN_INDEX_SQL)
         except sqlite3.DatabaseError:
             self.close()
             raise
@@ -186,17 +209,17 @@ class Catalog:
         """Insert or update the row of a final episode file (metrics are kept)."""
         self._write(
             """INSERT INTO episodes (id, task, source, operator, n_samples, duration_s, complete,
-                   parent, created, recording, file_size, file_mtime_ns, verdict, verdict_reason)
-               VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, 0, ?, ?, ?, ?)
+                   parent, created, recording, file_size, file_mtime_ns, verdict, verdict_reason, checks)
+               VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, 0, ?, ?, ?, ?, ?)
                ON CONFLICT(id) DO UPDATE SET task=excluded.task, source=excluded.source,
                    operator=excluded.operator, n_samples=excluded.n_samples,
                    duration_s=excluded.duration_s, complete=excluded.complete,
                    parent=excluded.parent, created=excluded.created, recording=0,
                    file_size=excluded.file_size, file_mtime_ns=excluded.file_mtime_ns,
-                   verdict=excluded.verdict, verdict_reason=excluded.verdict_reason""",
+                   verdict=excluded.verdict, verdict_reason=excluded.verdict_reason, checks=excluded.checks""",
             (meta.id, meta.task, meta.source, meta.operator, int(n_samples), float(duration_s),
              int(bool(meta.complete)), meta.parent, meta.created, int(size), int(mtime_ns),
-             meta.verdict, meta.verdict_reason),
+             meta.verdict, meta.verdict_reason, validation_checks(meta.generation)),
         )
 
     def delete(self, episode_id: str) -> None:
@@ -236,10 +259,39 @@ class Catalog:
             params.append(int(value) if isinstance(value, bool) else value)
         return (" WHERE " + " AND ".join(where) if where else ""), tuple(params)
 
-    def rows(self, task: str | None = None, complete: bool | None = None, recording: bool | None = False) -> list[CatalogRow]:
-        """Rows ordered by created then id; by default only finished (not recording) episodes."""
+    def rows(
+        self, task: str | None = None, complete: bool | None = None, recording: bool | None = False, limit: int | None = None,
+    ) -> list[CatalogRow]:
+        """Rows ordered by created then id; by default only finished (not recording) episodes;
+        ``limit``: at most that many (the first ones)."""
         where, params = self._where(task=task, complete=complete, recording=recording)
-        return [_row(r) for r in self._read(f"SELECT {_COLS} FROM episodes{where} ORDER BY created, id", params)]
+        tail = "" if limit is None else f" LIMIT {max(0, int(limit))}"
+        return [_row(r) for r in self._read(f"SELECT {_COLS} FROM episodes{where} ORDER BY created, id{tail}", params)]
+
+    def summary(self) -> list[dict[str, Any]]:
+        """Per (task, source) of the finished episodes: counts (episodes, complete, accepted,
+        rejected, unreviewed) and of the generated ones with a validation (``validated``) how many
+        passed each check (``ardemo_ok``, ``gymnasium_ok``, ``dtw_ok``, ``valid``). One aggregate
+        query over the covering index: no row reaches Python."""
+        sql = """SELECT task, source, COUNT(*), SUM(complete), SUM(verdict = 'accepted'), SUM(verdict = 'rejected'),
+                   SUM(verdict IS NULL), SUM(checks IS NOT NULL), SUM(checks & 1 > 0), SUM(checks & 2 > 0), SUM(checks & 8 > 0),
+                   SUM(checks & 4 > 0)
+                 FROM episodes WHERE recording = 0 GROUP BY task, source ORDER BY task, source"""
+        keys = ("task", "source", "episodes", "complete", "accepted", "rejected", "unreviewed",
+                "validated", "ardemo_ok", "gymnasium_ok", "valid", "dtw_ok")
+        return [{k: (v if v is not None else 0) for k, v in zip(keys, r)} for r in self._read(sql)]
+
+    def get_state(self, key: str) -> str | None:
+        """A value the store keeps about its folder (see ``Dataset.recover``), or None."""
+        r = self._read("SELECT value FROM folder_state WHERE key = ?", (key,))
+        return r[0][0] if r else None
+
+    def set_state(self, key: str, value: str | None) -> None:
+        """Set (or with None, forget) a value about the folder."""
+        if value is None:
+            self._write("DELETE FROM folder_state WHERE key = ?", (key,))
+        else:
+            self._write("INSERT INTO folder_state (key, value) VALUES (?, ?) ON CONFLICT(key) DO UPDATE SET value = excluded.value", (key, value))
 
     def ids(self, task: str | None = None, complete: bool | None = None, verdict: str | None = None) -> list[str]:
         """Ids of finished episodes, ordered by created then id.

@@ -63,6 +63,12 @@ CATALOG_FILE = "catalog.sqlite"
 EPISODES_DIR = "episodes"
 QUARANTINE_DIR = "quarantine"
 _STALE_INIT_S = 60.0
+TRUST_FOLDER_MIN = 10_000
+"""Episodes from which an unchanged folder is not re-listed at open (see ``Dataset.recover``)."""
+_RACY_S = 2.0
+"""s: a folder changed more recently than this at a check may change again within the same
+mtime tick, so that check is not trusted later."""
+_CLEAN_KEY = "clean_episodes_dir"
 
 
 
@@ -129,8 +135,9 @@ class Dataset:
         return cls.open(path)
 
     @classmethod
-    def open(cls, path: str | os.PathLike[str]) -> Dataset:
-        """Open an existing dataset and run :meth:`recover` on it."""
+    def open(cls, path: str | os.PathLike[str], *, full_check: bool = False) -> Dataset:
+        """Open an existing dataset and run :meth:`recover` on it (``full_check``: on every file,
+        even in a large unchanged folder)."""
         path = Path(path)
         info = _read_info(path)
         try:
@@ -141,7 +148,7 @@ class Dataset:
         ds = cls(path, info["name"], info["robot"], _open_catalog(path / CATALOG_FILE, problems))
         ds.problems.extend(problems)
         try:
-            ds.recover()
+            ds.recover(full=full_check)
         except BaseException:
             ds.close()
             raise
@@ -300,10 +307,17 @@ class Dataset:
                 ids.append(eid)
         return Selection(ids, rejected, unreviewed, incomplete)
 
-    def catalog(self, task: str | None = None, *, recording: bool | None = False) -> list[CatalogRow]:
-        """Catalog rows ordered by created then id; ``recording=None`` includes live episodes."""
+    def catalog(self, task: str | None = None, *, recording: bool | None = False, limit: int | None = None) -> list[CatalogRow]:
+        """Catalog rows ordered by created then id; ``recording=None`` includes live episodes;
+        ``limit``: only the first that many."""
         self._check_usable()
-        return self._catalog.rows(task=task, recording=recording)
+        return self._catalog.rows(task=task, recording=recording, limit=limit)
+
+    def summary(self) -> list[dict[str, Any]]:
+        """Per (task, source): episode counts by completeness and verdict, and the generation
+        validation counts (see :meth:`Catalog.summary`); one aggregate query."""
+        self._check_usable()
+        return self._catalog.summary()
 
     def __len__(self) -> int:
         self._check_usable()
@@ -314,7 +328,7 @@ class Dataset:
 
     # ------------------------------------------------------------------ recovery
 
-    def recover(self) -> list[str]:
+    def recover(self, full: bool = False) -> list[str]:
         """Bring the folder back to a consistent state after crashes; returns the ids touched.
 
         Journals of dead writers become ``<id>.h5`` with complete=False (every sample that reached
@@ -322,11 +336,19 @@ class Dataset:
         what cannot be recovered moves to ``quarantine/`` with a sentence in :attr:`problems`;
         catalog rows are added, refreshed or removed to match the final files (files whose size
         or mtime changed are re-read). Live writers (their journals are locked) are left alone.
+
+        At scale (:data:`TRUST_FOLDER_MIN` episodes or more) a folder that has not changed since
+        the last clean check (same mtime and inode of ``episodes/``, nothing being recorded then,
+        that check's mtime over :data:`_RACY_S` old) is not listed again: ardemo only ever adds,
+        replaces and removes episode files by rename, which changes the folder's mtime. ``full``
+        checks every file regardless (``ardemo info --check``), e.g. after editing files in place.
         """
         self._check_usable()
         d = self.episodes_dir
+        if not full and self._folder_unchanged():
+            return []
         touched: list[str] = []
-        finals: dict[str, Path] = {}
+        finals: dict[str, Path | os.DirEntry[str]] = {}
         journals: dict[str, Path] = {}
         partials: dict[str, Path] = {}
         tmps: list[Path] = []
@@ -349,7 +371,7 @@ class Dataset:
                 elif name.endswith(PARTIAL_SUFFIX):
                     partials[name[1 : -len(PARTIAL_SUFFIX)]] = Path(entry.path)
             elif name.endswith(".h5"):
-                finals[name[:-3]] = Path(entry.path)
+                finals[name[:-3]] = entry  # a DirEntry: its stat needs no path parsing (10^5 files)
 
         # 1. journals whose writer is dead
         for eid, jp in sorted(journals.items()):
@@ -399,14 +421,15 @@ class Dataset:
 
         # 4. the catalog follows the final files
         stamps = self._catalog.stamps()
-        for eid, fp in sorted(finals.items()):
+        for eid, entry in sorted(finals.items()):
             try:
-                st = fp.stat()
+                st = entry.stat() if isinstance(entry, os.DirEntry) else os.stat(entry)
             except FileNotFoundError:
                 continue
             s = stamps.get(eid)
             if s is not None and not s.recording and s.size == st.st_size and s.mtime_ns == st.st_mtime_ns:
                 continue
+            fp = Path(entry.path if isinstance(entry, os.DirEntry) else entry)
             try:
                 meta, n, dur = read_episode_header(fp)
                 if meta.id != eid:
@@ -426,7 +449,26 @@ class Dataset:
                 continue  # being recorded (or a journal that appeared after the scan: next time)
             self._catalog.delete(eid)
             touched.append(eid)
+        self._remember_folder(clean=not (journals or partials or tmps or inits or self.problems))
         return list(dict.fromkeys(touched))
+
+    def _folder_stamp(self) -> tuple[str, int] | None:
+        try:
+            st = os.stat(self.episodes_dir)
+        except OSError:
+            return None
+        return f"{st.st_mtime_ns}:{st.st_ino}", st.st_mtime_ns
+
+    def _folder_unchanged(self) -> bool:
+        """The folder is as the last clean full check left it (see :meth:`recover`)."""
+        stamp = self._folder_stamp()
+        return stamp is not None and self._catalog.get_state(_CLEAN_KEY) == stamp[0] and self._catalog.count() >= TRUST_FOLDER_MIN
+
+    def _remember_folder(self, clean: bool) -> None:
+        stamp = self._folder_stamp()
+        ok = clean and stamp is not None and _time.time_ns() - stamp[1] > _RACY_S * 1e9 and self._catalog.count() >= TRUST_FOLDER_MIN
+        if ok or self._catalog.get_state(_CLEAN_KEY) is not None:
+            self._catalog.set_state(_CLEAN_KEY, stamp[0] if ok else None)
 
     def _recover_one(self, eid: str, jp: Path | None, pp: Path) -> bool:
         """Turn the journal (or else the live view) of ``eid`` into an incomplete final file."""

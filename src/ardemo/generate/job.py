@@ -32,7 +32,7 @@ from ..tasks import get_task
 from ..tasks.base import KIND_GRASP, KIND_RELEASE
 from .errors import GenerationError
 from .segments import Segmentation, plan_structure, segment_episode
-from .transfer import solve_joints, transfer
+from .transfer import retimed_joints, transfer
 from .validate import DTW_MAX_RMS, Validation, validate
 
 METHOD = "object-centric segments v1"
@@ -115,11 +115,18 @@ def new_scene(task: Any, structure: tuple[str, ...], rng: np.random.Generator) -
 def generate_episode(
     src: Episode, seg: Segmentation, scene: dict[str, np.ndarray], *, noise: float = 0.0, rng: np.random.Generator | None = None, ik: FetchIK | None = None,
 ) -> tuple[Episode, Any]:
-    """The source moved into ``scene`` (unvalidated) and the transferred target path."""
+    """The source moved into ``scene`` (unvalidated), the transferred target path, and how many
+    retiming rounds the IK needed (0: the source's speed everywhere)."""
     task = get_task(src.task)
     plan = task.plan(scene)
-    path = transfer(np.asarray(src.time), np.asarray(src.ee_pos), np.asarray(src.ee_quat), np.asarray(src.gripper), seg, plan, noise=noise, rng=rng)
-    joints, err, ee_pos, ee_quat = solve_joints(path, np.asarray(src.joints[0]), ik=ik)
+    state = (rng or np.random.default_rng(0)).bit_generator.state  # the same noise in every retiming round
+
+    def make_path(slow: dict[int, float]) -> Any:
+        r = np.random.default_rng()
+        r.bit_generator.state = state
+        return transfer(np.asarray(src.time), np.asarray(src.ee_pos), np.asarray(src.ee_quat), np.asarray(src.gripper), seg, plan, noise=noise, rng=r, slow=slow)
+
+    path, (joints, err, ee_pos, ee_quat), rounds = retimed_joints(make_path, np.asarray(src.joints[0]), ik=ik)
     n = len(path.time)
     key_idx = np.clip(np.searchsorted(path.time, path.key_times - 1e-9), 0, n - 1)
     kinds = [KEY_GRASP if kf.kind == KIND_GRASP else KEY_RELEASE if kf.kind == KIND_RELEASE else KEY_TURN_DENSE for kf in plan]
@@ -140,7 +147,7 @@ def generate_episode(
         keys=np.asarray(order, dtype=np.int64), key_kind=np.asarray([k_all[i] for i in order], dtype=np.uint8),
         scene={k: np.asarray(v, dtype=np.float64).copy() for k, v in scene.items()},
     )
-    return ep, path
+    return ep, path, rounds
 
 
 @dataclass(frozen=True)
@@ -163,7 +170,7 @@ class GenerateJob:
         src, seg = w.source(src_ds, item.source_id)
         rng = np.random.default_rng([self.seed, item.source_no, item.index])
         scene = new_scene(w.task(src.task), seg.structure, rng)
-        ep, path = generate_episode(src, seg, scene, noise=self.noise, rng=rng, ik=w.ik)
+        ep, path, rounds = generate_episode(src, seg, scene, noise=self.noise, rng=rng, ik=w.ik)
         t1 = _time.perf_counter()
         v: Validation = validate(ep, path.time, path.pos, w.kit, self.max_dtw)
         t2 = _time.perf_counter()
@@ -174,7 +181,7 @@ class GenerateJob:
         ep.meta.generation = {
             "method": METHOD, "source": src.id, "seed": self.seed, "source_no": item.source_no, "index": item.index,
             "noise_m": self.noise, "dtw_max_rms_m": self.max_dtw, "keyframes": list(seg.names), "source_keys": seg.keys.tolist(),
-            "snapped_to_algorithm1": seg.snapped, "segments": list(path.kinds), "duration_scale": [round(s, 4) for s in path.duration_scale],
+            "snapped_to_algorithm1": seg.snapped, "segments": list(path.kinds), "duration_scale": [round(s, 4) for s in path.duration_scale], "retime_rounds": rounds,
             "validation": v.to_dict(),
         }
         new_id = out_ds.write_episode(ep)
@@ -199,7 +206,7 @@ class GenerateReport:
             row["generated"] += 1
             row["ardemo"] += int(r.validation["ardemo_success"])
             row["gymnasium"] += int(r.validation["gymnasium_success"])
-            row["dtw"] += int(r.validation["dtw_rms"] <= r.validation.get("max_dtw", DTW_MAX_RMS))
+            row["dtw"] += int(r.validation["dtw_ok"])
             row["valid"] += int(r.valid)
             row["dtw_rms"].append(r.validation["dtw_rms"])
         for row in rows.values():

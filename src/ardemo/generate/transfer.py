@@ -21,6 +21,10 @@ vanishes and the segment moves rigidly with its object: **object-centric**. Othe
 **free space** and is interpolated between its new ends, keeping the human's deviation from the
 straight line; its duration scales with its length, so the source's speed profile is kept.
 
+Where the arm cannot follow a segment at that speed (the IK, limited to the Fetch's joint speeds,
+falls behind by more than :data:`RETIME_TOL`; a fast human lift does that) the segment is slowed
+down (its shape kept) and the joints solved again, see :func:`retimed_joints`.
+
 Optional ``noise`` (m) adds a smooth random bump to free-space segments (zero at their ends).
 The result is resampled at the source's rate and turned into joints with the same streaming IK
 as capture (:meth:`ardemo.robot.ik.FetchIK.track`).
@@ -28,6 +32,7 @@ as capture (:meth:`ardemo.robot.ik.FetchIK.track`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +47,11 @@ OBJECT_TOL = 0.002
 """m: a segment whose ends move apart by less than this in the new scene is object-centric."""
 SCALE_RANGE = (0.6, 2.0)
 """Bounds of a free-space segment's duration scale (new length / source length)."""
+RETIME_TOL = 0.005
+"""m: IK position error above which a segment is slowed down and solved again."""
+RETIME_FACTOR = 2.0
+"""Extra duration factor per retiming round."""
+RETIME_ROUNDS = 3
 MIN_SCALED_LENGTH = 0.02
 """m: shorter source segments keep their duration."""
 
@@ -115,10 +125,13 @@ def transfer(
     new_plan: list[Keyframe],
     noise: float = 0.0,
     rng: np.random.Generator | None = None,
+    slow: dict[int, float] | None = None,
 ) -> Transferred:
     """The source path (``time``, ``pos``, ``quat``, ``gripper``: its samples) moved into the scene
-    of ``new_plan`` (which must have the structure of ``seg``)."""
+    of ``new_plan`` (which must have the structure of ``seg``). ``slow``: segment index -> extra
+    duration factor (>= 1) for segments the robot could not follow at the source's speed."""
     rng = rng or np.random.default_rng(0)
+    slow = slow or {}
     keys = seg.keys
     rots = keyframe_rotations(seg.plan, new_plan)
     new_keys = [new_plan[k].pos + rots[k] @ (pos[keys[k]] - seg.plan[k].pos) for k in range(len(keys))]
@@ -154,6 +167,7 @@ def transfer(
                 scale = float(np.clip(new_len / src_len, *SCALE_RANGE))
             if noise > 0:
                 warped = warped + _bump(rng, s, noise)
+        scale *= float(slow.get(k, 1.0))
         kinds.append("free" if free else "object")
         scales.append(scale)
         dt = (time[i0 + 1 : i1 + 1] - time[i0]) * scale
@@ -192,3 +206,32 @@ def solve_joints(path: Transferred, start_joints: NDArray[np.float64], ik: Fetch
         err[i] = r.pos_error
     ee_pos, ee_quat = FetchKinematics().fk_many(joints)
     return joints, err, ee_pos, ee_quat
+
+
+def segment_of_samples(path: Transferred, n_segments: int) -> NDArray[np.int64]:
+    """The segment index of every sample of ``path`` (from its key times)."""
+    idx = np.searchsorted(path.key_times, path.time, side="right") - 1
+    return np.clip(idx, 0, n_segments - 1)
+
+
+def retimed_joints(
+    make_path: Callable[[dict[int, float]], Transferred], start_joints: NDArray[np.float64], ik: FetchIK | None = None,
+) -> tuple[Transferred, tuple[NDArray[np.float64], NDArray[np.float32], NDArray[np.float64], NDArray[np.float64]], int]:
+    """Solve joints for ``make_path(slow)``; while some segment's IK error exceeds
+    :data:`RETIME_TOL`, slow those segments by :data:`RETIME_FACTOR` and solve again (at most
+    :data:`RETIME_ROUNDS` times). Returns the path, its joints/errors/FK and the rounds used."""
+    slow: dict[int, float] = {}
+    path = make_path(slow)
+    solved = solve_joints(path, start_joints, ik=ik)
+    rounds = 0
+    while rounds < RETIME_ROUNDS:
+        bad = solved[1] > RETIME_TOL
+        if not np.any(bad):
+            break
+        segs = segment_of_samples(path, len(path.kinds))
+        for k in set(segs[bad].tolist()):
+            slow[k] = slow.get(k, 1.0) * RETIME_FACTOR
+        rounds += 1
+        path = make_path(slow)
+        solved = solve_joints(path, start_joints, ik=ik)
+    return path, solved, rounds

@@ -37,6 +37,7 @@ class Validation:
         ardemo_success, gymnasium_success: the two judges' verdicts.
         ardemo_distance, gymnasium_distance: their final distances (m; see ReplayResult).
         dtw_rms: DTW distance of the generated EE path to the aligned source path, RMS per point (m).
+        max_dtw, dtw_ok: the threshold used (m) and whether ``dtw_rms`` is within it.
         max_ik_error: largest IK position error along the generated path (m).
         valid: both judges succeeded and dtw_rms <= the threshold.
         reason: "" when valid, else why not (one sentence).
@@ -47,6 +48,8 @@ class Validation:
     ardemo_distance: float
     gymnasium_distance: float
     dtw_rms: float
+    max_dtw: float
+    dtw_ok: bool
     max_ik_error: float
     valid: bool
     reason: str
@@ -87,6 +90,6 @@ def validate(ep: Episode, aligned_time: NDArray[np.float64], aligned_pos: NDArra
         why.append(f"its path is {d:.3f} m (DTW RMS) from the aligned source, over {max_dtw:.3f} m")
     return Validation(
         ardemo_success=bool(ours.success), gymnasium_success=bool(stock.success), ardemo_distance=float(ours.final_distance),
-        gymnasium_distance=float(stock.final_distance), dtw_rms=d, max_ik_error=float(np.max(ep.ik_error)) if len(ep) else 0.0,
+        gymnasium_distance=float(stock.final_distance), dtw_rms=d, max_dtw=float(max_dtw), dtw_ok=bool(d <= max_dtw), max_ik_error=float(np.max(ep.ik_error)) if len(ep) else 0.0,
         valid=not why, reason="; ".join(why),
     )
