@@ -125,10 +125,13 @@ def test_scenes_lie_in_the_stock_ranges_on_the_table(scenes):
                 assert np.linalg.norm(g - b) >= MIN_GOAL_DISTANCE
 
 
-def test_pick_place_goals_are_in_the_air_about_half_the_time(ik):
-    task = get_task("pick_place", ik=ik)
+def test_pick_place_goals_are_on_the_table_by_default_and_in_the_air_on_request(ik):
     rng = np.random.default_rng(99)
-    heights = np.array([task.sample_scene(rng)["goal_pos"][2] - table.BLOCK_Z for _ in range(16)])
+    default = get_task("pick_place", ik=ik)
+    heights = np.array([default.sample_scene(rng)["goal_pos"][2] - table.BLOCK_Z for _ in range(8)])
+    assert np.all(heights == 0.0)
+    stock = get_task("pick_place", ik=ik, air_goal_probability=table.AIR_GOAL_PROBABILITY)
+    heights = np.array([stock.sample_scene(rng)["goal_pos"][2] - table.BLOCK_Z for _ in range(16)])
     in_air = heights > 1e-9
     assert 2 <= in_air.sum() <= 14
     assert np.all(heights[~in_air] == 0.0)

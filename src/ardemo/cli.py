@@ -297,6 +297,107 @@ def serve(
 
 # --- learning commands (issue 10: train, eval) ---
 # (add this section's commands below this line)
+def _train_progress(bar: Progress):
+    """(build_progress, train_progress, on_selected) callbacks driving two bars: replays, epochs."""
+    jobs: dict[str, int] = {}
+
+    def on_selected(n: int) -> None:
+        jobs["replay"] = bar.add_task("replay demonstrations (learning data)", total=n)
+
+    def build(k: int) -> None:
+        bar.advance(jobs["replay"], k)
+
+    def epoch(task: str, done: int, total: int, loss: float) -> None:
+        if task not in jobs:
+            jobs[task] = bar.add_task(f"train {task}", total=total)
+        bar.update(jobs[task], completed=done, description=f"train {task}  loss {loss:.4f}")
+
+    return build, epoch, on_selected
+
+
+@app.command()
+def train(
+    dataset: Optional[Path] = typer.Argument(None, help="dataset folder (raw or processed demonstrations); not needed with --config"),
+    out: Path = typer.Option(..., "--out", help="run folder to write (checkpoints, config.json, train_log.json)"),
+    policy: str = typer.Option("bc", "--policy", help="bc (MLP on the current observation) or bc-chunk (predicts a chunk of future actions)"),
+    epochs: int = typer.Option(100, "--epochs", help="passes over the training samples"),
+    seed: int = typer.Option(0, "--seed", help="seeds weight init and shuffling (same seed, same weights)"),
+    accepted_only: bool = typer.Option(False, "--accepted-only", help="only episodes reviewed as accepted (default: accepted and unreviewed; rejected never)"),
+    task: Optional[str] = typer.Option(None, "--task", help="only this task's episodes (default: one policy per task in the dataset)"),
+    config: Optional[Path] = typer.Option(None, "--config", help="repeat the run a config.json describes (dataset, episodes, settings)"),
+) -> None:
+    """Train behaviour-cloning policies (one per task) on a dataset's demonstrations."""
+    from .learn.policy import POLICIES, PolicyConfig
+    from .learn.train import TrainConfig, train_from_config, train_run
+
+    if config is None and dataset is None:
+        raise typer.BadParameter("give a DATASET folder, or --config of a run to repeat.", param_hint="DATASET")
+    if policy not in POLICIES:
+        raise typer.BadParameter(f"choose {' or '.join(POLICIES)}.", param_hint="--policy")
+    if task is not None:
+        _check_task(task)
+    with progress_bar() as bar:
+        build, epoch, on_selected = _train_progress(bar)
+        if config is not None:
+            report = train_from_config(config, out, progress=epoch, build_progress=build)
+        else:
+            report = train_run(dataset, out, PolicyConfig.for_kind(policy), TrainConfig(epochs=epochs, seed=seed), accepted_only=accepted_only,
+                               task=task, progress=epoch, build_progress=build, on_selected=on_selected)
+    if report.selection_summary:
+        console.print(report.selection_summary)
+    for d in report.drops:
+        console.print(f"dropped {d.id} ({d.task}): {d.reason}", markup=False, highlight=False)
+    table = Table(title=f"trained {policy if config is None else 'as configured'} → {report.run}")
+    for col in ("task", "demos", "samples", "epochs", "loss first → last", "train s"):
+        table.add_column(col, justify="left" if col == "task" else "right")
+    for r in report.tasks:
+        table.add_row(r.task, str(r.episodes), str(r.samples), str(r.epochs), f"{r.first_loss:.4f} → {r.final_loss:.4f}", f"{r.seconds:.1f}")
+    console.print(table)
+    console.print(f"learning data built by replay in {report.build_seconds:.1f} s; run written to {report.run} "
+                  f"({', '.join(p.name for p in report.files)})")
+
+
+@app.command(name="eval")
+def eval_(
+    run: Path = typer.Argument(..., help="run folder written by ardemo train"),
+    task: str = typer.Option(..., "--task", help="reach3, push or pick_place (the run must have been trained on it)"),
+    episodes: int = typer.Option(50, "--episodes", help="closed-loop episodes on fresh random scenes"),
+    seed: int = typer.Option(0, "--seed", help="evaluation seed (scenes; training scenes are always avoided)"),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="write the rows {run, task, episode, success, final_distance, steps} here"),
+    save_rollouts: Optional[Path] = typer.Option(None, "--save-rollouts", help="dataset folder receiving every rollout as an episode (source = policy)"),
+    video: Optional[Path] = typer.Option(None, "--video", help="folder for MP4s of the first rollouts"),
+    videos: int = typer.Option(3, "--videos", help="how many rollouts --video renders"),
+) -> None:
+    """Evaluate a trained policy in closed loop in the gymnasium env of its task."""
+    import json
+
+    import numpy as np
+
+    from .learn.evaluate import evaluate, success_rate
+
+    _check_task(task)
+    if episodes <= 0:
+        raise typer.BadParameter("must be a positive number of episodes.", param_hint="--episodes")
+    with progress_bar() as bar:
+        job = bar.add_task(f"eval {task}", total=episodes)
+        rows = evaluate(run, task, episodes=episodes, seed=seed, save_rollouts=save_rollouts, video_dir=video, videos=videos,
+                        progress=lambda k: bar.advance(job, k))
+    table = Table(title=f"closed-loop evaluation of {run} on {episodes} fresh {task} scenes")
+    for col in ("task", "episodes", "success", "mean final distance mm", "mean steps"):
+        table.add_column(col, justify="left" if col == "task" else "right")
+    table.add_row(task, str(len(rows)), f"{success_rate(rows):.0%} ({sum(r.success for r in rows)})",
+                  f"{1000 * np.mean([r.final_distance for r in rows]):.1f}", f"{np.mean([r.steps for r in rows]):.0f}")
+    console.print(table)
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        keys = ("run", "task", "episode", "success", "final_distance", "steps")
+        json_out.write_text(json.dumps([{k: r.to_dict()[k] for k in keys} for r in rows], indent=1) + "\n")
+        console.print(f"rows written to {json_out}")
+    if save_rollouts is not None:
+        console.print(f"rollouts written to {save_rollouts} (source = policy)")
+    if video is not None:
+        console.print(f"videos written to {video}")
+
 
 # --- end of section ---
 

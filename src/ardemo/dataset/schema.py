@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 SCHEMA = "ardemo.episode/1"
 DATASET_SCHEMA = "ardemo.dataset/1"
-SOURCES = ("synthetic", "webxr", "ros-tcp", "import")
+SOURCES = ("synthetic", "webxr", "ros-tcp", "import", "generated", "policy")
 
 # /key_kind values
 KEY_TURN_DENSE = 1

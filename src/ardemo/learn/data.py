@@ -73,6 +73,7 @@ class LearningEpisode:
         parent: the raw episode it was derived from ("" for raw ones).
         n_samples: recorded samples in the source episode.
         replay: the judge's verdict on the replay (:class:`~ardemo.sim.ReplayResult` as a dict).
+        scene: the episode's ``/scene`` (base frame): the initial state a simulator needs.
     """
 
     id: str
@@ -87,6 +88,7 @@ class LearningEpisode:
     parent: str = ""
     n_samples: int = 0
     replay: dict[str, Any] = field(default_factory=dict)
+    scene: dict[str, NDArray[np.float64]] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.time.shape[0])
@@ -168,7 +170,7 @@ def episode_learning_data(
     return LearningEpisode(
         id=ep.id, task=ep.task, spec=spec, time=times, obs=obs, actions=actions, targets=targets,
         source=ep.meta.source, processed=is_processed(ep), parent=ep.meta.parent or "", n_samples=len(ep),
-        replay=result.to_dict(),
+        replay=result.to_dict(), scene={k: np.asarray(v, dtype=np.float64).copy() for k, v in ep.scene.items()},
     ), result
 
 
@@ -271,6 +273,7 @@ def resample(le: LearningEpisode, control_dt: float) -> LearningEpisode:
     return LearningEpisode(
         id=le.id, task=le.task, spec=spec, time=t_new, obs=obs, actions=actions, targets=targets, source=le.source,
         processed=le.processed, parent=le.parent, n_samples=le.n_samples, replay=dict(le.replay),
+        scene={k: v.copy() for k, v in le.scene.items()},
     )
 
 

@@ -213,6 +213,23 @@ class Spec:
         if other != self.to_dict():
             raise LearnError(f"{where} was made with a different {self.task} observation/action layout of spec {version}; retrain it.")
 
+    def with_arm(self, obs: NDArray, joints: NDArray, ee_pos: NDArray, ee_quat: NDArray) -> NDArray[np.float64]:
+        """Observations ``obs`` (T, D) with the arm in another state: ``joints``, ``ee_pos`` and
+        ``ee_quat`` (FK of those joints) replaced and the fields derived from them recomputed
+        (``goal_from_ee``, ``block_from_ee``); the gripper, block and goal stay."""
+        out = np.array(obs, dtype=np.float64, copy=True)
+        sl = self.obs_slices()
+        q = np.asarray(ee_quat, dtype=np.float64)
+        q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+        q = np.where(q[..., :1] < 0, -q, q)
+        out[..., sl["joints"]] = joints
+        out[..., sl["ee_pos"]] = ee_pos
+        out[..., sl["ee_quat"]] = q
+        out[..., sl["goal_from_ee"]] = out[..., sl["goal"]] - ee_pos
+        if "block_from_ee" in sl:
+            out[..., sl["block_from_ee"]] = out[..., sl["block_pos"]] - ee_pos
+        return out
+
     # -- observing the simulator -----------------------------------------------------------
     def observe(self, sim: FetchSim, n_reached: int = 0) -> NDArray[np.float64]:
         """The observation of the simulator's current state (``n_reached``: reach3's waypoints

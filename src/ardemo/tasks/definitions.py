@@ -25,7 +25,6 @@ from ..errors import TaskError
 from ..robot.fetch import TOP_DOWN_QUAT
 from .base import KIND_ARRIVAL, KIND_GRASP, KIND_RELEASE, Keyframe, Task, WaypointDetail, as_point, as_points
 from .table import (
-    AIR_GOAL_PROBABILITY,
     BLOCK_HALF,
     BLOCK_QUAT,
     BLOCK_Z,
@@ -253,8 +252,10 @@ class PickPlaceTask(_BlockTask):
 
     Scene: block as in the stock FetchPickAndPlace (initial grip xy (0.650, 0.005) + U(-0.15,
     0.15), at least 0.1 m away); goal xy = initial grip xy + U(-0.15, 0.15), at the block's
-    resting height, and with probability 0.5 raised by U(0, :data:`AIR_GOAL_MAX_HEIGHT`); at
-    least :data:`MIN_GOAL_DISTANCE` from the block.
+    resting height (on the table: the paper's task); at least :data:`MIN_GOAL_DISTANCE` from
+    the block. Air goals are an option: with ``air_goal_probability`` > 0 (the stock env uses
+    :data:`~.table.AIR_GOAL_PROBABILITY` = 0.5) a goal is raised by U(0,
+    :data:`AIR_GOAL_MAX_HEIGHT`) with that probability.
 
     Plan: start -> above block -> down to the block's centre, grasp -> lift -> above goal ->
     goal, release -> up.
@@ -263,13 +264,15 @@ class PickPlaceTask(_BlockTask):
     name: ClassVar[str] = "pick_place"
     description: ClassVar[str] = "grasp the block, carry it and release it at the goal"
     air_goal_max_height: float = AIR_GOAL_MAX_HEIGHT
+    air_goal_probability: float = 0.0
+    """Probability of a goal in the air (0: always on the table, the paper's task)."""
 
     def _draw(self, rng: np.random.Generator) -> dict[str, NDArray[np.float64]]:
         grip = INITIAL_GRIP_BASE
         bxy = _block_xy(rng, grip)
         goal = grip + rng.uniform(-TARGET_RANGE, TARGET_RANGE, size=3) + TARGET_OFFSET
         goal[2] = BLOCK_Z
-        if rng.uniform() < AIR_GOAL_PROBABILITY:
+        if rng.uniform() < self.air_goal_probability:
             goal[2] += rng.uniform(0.0, self.air_goal_max_height)
         return {"block_pos": np.array([bxy[0], bxy[1], BLOCK_Z]), "block_quat": BLOCK_QUAT.copy(), "goal_pos": goal}
 

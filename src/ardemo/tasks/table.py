@@ -66,7 +66,8 @@ TARGET_OFFSET = 0.0
 MIN_BLOCK_FROM_GRIP = 0.1
 """Stock reset: the block starts at least 0.1 m (xy) from the initial grip."""
 AIR_GOAL_PROBABILITY = 0.5
-"""FetchPickAndPlace puts the goal in the air half of the time ..."""
+"""FetchPickAndPlace puts the goal in the air half of the time (ardemo's pick_place keeps its
+goals on the table unless asked: ``PickPlaceTask(air_goal_probability=...)``) ..."""
 STOCK_AIR_GOAL_MAX_HEIGHT = 0.45
 """... up to 0.45 m above the block's resting height."""
 DISTANCE_THRESHOLD = 0.05

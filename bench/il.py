@@ -1,0 +1,310 @@
+"""Imitation learning from synthetic AR demonstrations: raw vs processed vs every-K vs AWE.
+
+    nice -n 5 .venv/bin/python bench/il.py --out /tmp/ardemo-il-bench --workers 2          # everything
+    .venv/bin/python bench/il.py --out /tmp/ardemo-il-bench --report-only                 # tables + plots
+
+Records 50 demonstrations per task with the synthetic demonstrator (default noise, through the
+live CaptureSession, pick_place goals on the table), processes them with ``ardemo process``'s
+``paper``, ``every-k`` and ``awe`` methods, turns the first 25 of each variant (the same 25
+source demonstrations everywhere) into learning data (judge replay, 25 Hz), trains ``bc`` and
+``bc-chunk`` with 3 seeds each and evaluates every policy on the same 50 fresh scenes per task
+(evaluation seed 1000, never a training scene). Then a learning curve: the ``paper`` variant with
+5/10/25/50 demonstrations. Results are cached per job under ``--out`` (a rerun resumes; delete a
+file to redo it); ``--report-only`` prints the tables and writes the plots from the cache.
+
+Prints success mean ± spread (min-max over the seeds) per task, variant and policy, the ratio
+of each variant's success to raw's (the baseline, measured in this same run), and the training
+time per policy. Plots: ``docs/img/il_variants.png``, ``docs/img/il_curve.png`` (``--plots``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pickle
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+TASKS = ("reach3", "push", "pick_place")
+VARIANTS = ("raw", "paper", "every-k", "awe")
+POLICIES = ("bc", "bc-chunk")
+SEEDS = (0, 1, 2)
+N_DEMOS = 25
+CURVE = (5, 10, 25, 50)
+EVAL_EPISODES = 50
+EVAL_SEED = 1000
+
+
+def prepare_datasets(out: Path, n_max: int) -> None:
+    """Raw demonstrations (``n_max`` per task) and the processed variants, created once."""
+    from ardemo.capture import synthesize_dataset
+    from ardemo.dataset import Dataset
+    from ardemo.processing import process_dataset
+
+    raw = Dataset.open_or_create(out / "raw")
+    for task in TASKS:
+        have = len(raw.ids(task=task))
+        if have < n_max:
+            synthesize_dataset(raw, task, n_max - have, seed=0, start_index=have)
+    for m in VARIANTS[1:]:
+        if not (out / m).exists():
+            process_dataset(raw, Dataset.create(out / m), m)
+
+
+def source_ids(out: Path, task: str, n: int) -> list[str]:
+    """The first ``n`` raw demonstrations of ``task`` in recording order (by the demonstrator's index)."""
+    from ardemo.dataset import Dataset
+
+    raw = Dataset.open(out / "raw")
+    rows = sorted(raw.catalog(task=task), key=lambda r: (r.created, r.id))
+    return [r.id for r in rows[:n]]
+
+
+def learning_data(out: Path, variant: str, task: str, n: int):
+    """(episodes, drops) of the first ``n`` source demos of ``task`` in ``variant``, cached."""
+    from ardemo.dataset import Dataset
+    from ardemo.learn import build_learning_data
+
+    cache = out / "learn" / f"{variant}-{task}-{n}.pkl"
+    if cache.exists():
+        return pickle.loads(cache.read_bytes())
+    bigger = sorted((int(p.stem.rsplit("-", 1)[1]), p) for p in (out / "learn").glob(f"{variant}-{task}-*.pkl")) if (out / "learn").exists() else []
+    src = source_ids(out, task, n)
+    for m, p in bigger:
+        if m >= n:  # a prefix of a bigger build
+            eps, drops = pickle.loads(p.read_bytes())
+            keep = set(src)
+            return [e for e in eps if (e.parent or e.id) in keep], [d for d in drops if d.id in keep or _parent(out, variant, d.id) in keep]
+    ds = Dataset.open(out / variant)
+    if variant == "raw":
+        ids = src
+    else:
+        by_parent = {r.parent: r.id for r in ds.catalog(task=task)}
+        ids = [by_parent[s] for s in src]
+    eps, drops = build_learning_data(ds, ids)
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    cache.write_bytes(pickle.dumps((eps, drops)))
+    return eps, drops
+
+
+def _parent(out: Path, variant: str, eid: str) -> str:
+    if variant == "raw":
+        return eid
+    from ardemo.dataset import Dataset
+
+    return Dataset.open(out / variant).load(eid).meta.parent or eid
+
+
+def job_key(variant: str, task: str, policy: str, seed: int, n: int) -> str:
+    return f"{variant}-{task}-{policy}-s{seed}-n{n}"
+
+
+def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, epochs: int) -> dict:
+    """Train one policy and evaluate it; the result dict is also written to results/<key>.json."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from ardemo.learn.evaluate import evaluate, success_rate
+    from ardemo.learn.policy import PolicyConfig
+    from ardemo.learn.train import TrainConfig, train_episodes
+
+    outp = Path(out)
+    key = job_key(variant, task, policy, seed, n)
+    eps, drops = learning_data(outp, variant, task, n)
+    run = outp / "runs" / key
+    t0 = time.perf_counter()
+    reports = train_episodes(eps, run, PolicyConfig.for_kind(policy), TrainConfig(epochs=epochs, seed=seed),
+                             config={"bench": key, "ids": [e.id for e in eps]})
+    train_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    rows = evaluate(run, task, episodes=EVAL_EPISODES, seed=EVAL_SEED)
+    eval_s = time.perf_counter() - t0
+    res = {
+        "key": key, "variant": variant, "task": task, "policy": policy, "seed": seed, "n_demos": n, "epochs": epochs,
+        "train_episodes": len(eps), "dropped": len(drops), "samples": reports[0].samples, "final_loss": reports[0].final_loss,
+        "train_s": train_s, "train_step_s": reports[0].seconds, "eval_s": eval_s, "success": success_rate(rows),
+        "final_distance_mean": float(np.mean([r.final_distance for r in rows])), "rows": [r.to_dict() for r in rows],
+    }
+    (outp / "results").mkdir(parents=True, exist_ok=True)
+    (outp / "results" / f"{key}.json").write_text(json.dumps(res))
+    return res
+
+
+def all_jobs(grid_seeds=SEEDS) -> list[tuple[str, str, str, int, int]]:
+    """In priority order (a run cut short still has a full comparison): seed 0 of the whole
+    variant grid, then the curve for seed 0, then seeds 1 and 2 of the grid, then of the curve."""
+    def grid(seed):
+        return [(v, t, p, seed, N_DEMOS) for v in ("paper", "raw", "every-k", "awe") for p in POLICIES for t in TASKS]
+
+    def curve(seed):
+        return [("paper", t, p, seed, n) for n in CURVE if n != N_DEMOS for p in POLICIES for t in TASKS]
+
+    jobs = grid(grid_seeds[0]) + curve(grid_seeds[0])
+    for seed in grid_seeds[1:]:
+        jobs += grid(seed)
+    for seed in grid_seeds[1:]:
+        jobs += curve(seed)
+    return jobs
+
+
+def load_results(out: Path) -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted((out / "results").glob("*.json"))] if (out / "results").exists() else []
+
+
+def _stats(vals: list[float]) -> str:
+    if not vals:
+        return "-"
+    return f"{100 * np.mean(vals):.0f} % ({100 * min(vals):.0f}-{100 * max(vals):.0f}, n={len(vals)})"
+
+
+def report(out: Path, plots: Path | None) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(width=200)
+    res = load_results(out)
+    grid = [r for r in res if r["n_demos"] == N_DEMOS]
+
+    def sel(rs, **kw):
+        return [r for r in rs if all(r[k] == v for k, v in kw.items())]
+
+    table = Table(title=f"closed-loop success, {N_DEMOS} demonstrations per task, {EVAL_EPISODES} eval scenes, mean (min-max over seeds)")
+    table.add_column("task")
+    table.add_column("policy")
+    for v in VARIANTS:
+        table.add_column(v, justify="right")
+    table.add_column("paper / raw", justify="right")
+    for task in TASKS:
+        for pol in POLICIES:
+            cells = []
+            means = {}
+            for v in VARIANTS:
+                vals = [r["success"] for r in sel(grid, task=task, policy=pol, variant=v)]
+                means[v] = np.mean(vals) if vals else None
+                cells.append(_stats(vals))
+            ratio = "-" if not means["raw"] or means["paper"] is None else f"{means['paper'] / means['raw']:.2f}x"
+            table.add_row(task, pol, *cells, ratio)
+    console.print(table)
+
+    t2 = Table(title="learning curve: paper (processed) demonstrations")
+    t2.add_column("task")
+    t2.add_column("policy")
+    for n in CURVE:
+        t2.add_column(f"{n} demos", justify="right")
+    for task in TASKS:
+        for pol in POLICIES:
+            t2.add_row(task, pol, *[_stats([r["success"] for r in sel(res, task=task, policy=pol, variant="paper", n_demos=n)]) for n in CURVE])
+    console.print(t2)
+
+    t3 = Table(title="cost per policy (this shared 2-core machine, one torch thread)")
+    for c in ("task", "policy", "samples (25 demos)", "train s (median)", "eval s / 50 episodes (median)", "mean steps"):
+        t3.add_column(c, justify="left" if c in ("task", "policy") else "right")
+    for task in TASKS:
+        for pol in POLICIES:
+            rs = sel(grid, task=task, policy=pol)
+            if rs:
+                t3.add_row(task, pol, f"{np.median([r['samples'] for r in rs]):.0f}", f"{np.median([r['train_step_s'] for r in rs]):.1f}",
+                           f"{np.median([r['eval_s'] for r in rs]):.1f}", f"{np.mean([np.mean([x['steps'] for x in r['rows']]) for r in rs]):.0f}")
+    console.print(t3)
+    console.print(f"{len(res)} jobs done of {len(all_jobs())}")
+    if plots is not None and res:
+        _plots(res, plots)
+
+
+def _plots(res: list[dict], folder: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(1, len(TASKS), figsize=(13, 3.8), sharey=True)
+    colours = {"raw": "#888888", "paper": "#d95f02", "every-k": "#1b9e77", "awe": "#7570b3"}
+    width = 0.2
+    for ax, task in zip(axes, TASKS):
+        for j, v in enumerate(VARIANTS):
+            for i, pol in enumerate(POLICIES):
+                vals = [r["success"] for r in res if r["task"] == task and r["policy"] == pol and r["variant"] == v and r["n_demos"] == N_DEMOS]
+                if not vals:
+                    continue
+                x = i + (j - 1.5) * width
+                ax.bar(x, 100 * np.mean(vals), width, color=colours[v], label=v if i == 0 else None)
+                ax.errorbar(x, 100 * np.mean(vals), yerr=[[100 * (np.mean(vals) - min(vals))], [100 * (max(vals) - np.mean(vals))]], color="k", capsize=2, lw=1)
+        ax.set_xticks(range(len(POLICIES)), POLICIES)
+        ax.set_title(task)
+        ax.set_ylim(0, 105)
+        ax.axhline(90 if task != "pick_place" else 80, color="k", ls=":", lw=0.8)
+    axes[0].set_ylabel(f"success % ({EVAL_EPISODES} scenes; bars: mean, whiskers: min-max of seeds)")
+    axes[0].legend(loc="lower left", fontsize=8)
+    fig.suptitle(f"BC from {N_DEMOS} synthetic AR demonstrations per task: raw vs processed")
+    fig.tight_layout()
+    fig.savefig(folder / "il_variants.png", dpi=120)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, len(TASKS), figsize=(13, 3.5), sharey=True)
+    for ax, task in zip(axes, TASKS):
+        for pol, ls in zip(POLICIES, ("-", "--")):
+            xs, ms, lo, hi = [], [], [], []
+            for n in CURVE:
+                vals = [r["success"] for r in res if r["task"] == task and r["policy"] == pol and r["variant"] == "paper" and r["n_demos"] == n]
+                if vals:
+                    xs.append(n)
+                    ms.append(100 * np.mean(vals))
+                    lo.append(100 * min(vals))
+                    hi.append(100 * max(vals))
+            if xs:
+                ax.plot(xs, ms, ls, marker="o", label=pol)
+                ax.fill_between(xs, lo, hi, alpha=0.2)
+        ax.set_xscale("log")
+        ax.set_xticks(CURVE, [str(c) for c in CURVE])
+        ax.set_xlabel("processed demonstrations")
+        ax.set_title(task)
+        ax.set_ylim(0, 105)
+    axes[0].set_ylabel("success %")
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(folder / "il_curve.png", dpi=120)
+    plt.close(fig)
+    print(f"plots: {folder / 'il_variants.png'}, {folder / 'il_curve.png'}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=Path, default=Path("/tmp/ardemo-il-bench"))
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--epochs", type=int, default=100)
+    ap.add_argument("--report-only", action="store_true")
+    ap.add_argument("--data-only", action="store_true", help="prepare datasets and learning data, train nothing")
+    ap.add_argument("--only", default="", help="comma list of job-key substrings to run (e.g. paper-reach3)")
+    ap.add_argument("--plots", type=Path, default=Path(__file__).resolve().parents[1] / "docs" / "img")
+    args = ap.parse_args()
+    out = args.out
+    if not args.report_only:
+        t0 = time.perf_counter()
+        prepare_datasets(out, max(CURVE))
+        for task in TASKS:  # the curve's biggest set first: the smaller ones are its prefixes
+            learning_data(out, "paper", task, max(CURVE))
+        for v in VARIANTS:
+            for task in TASKS:
+                learning_data(out, v, task, N_DEMOS)
+        print(f"data ready ({time.perf_counter() - t0:.0f} s)", flush=True)
+        if not args.data_only:
+            done = {r["key"] for r in load_results(out)}
+            jobs = [j for j in all_jobs() if job_key(*j) not in done]
+            if args.only:
+                jobs = [j for j in jobs if any(s in job_key(*j) for s in args.only.split(","))]
+            t0 = time.perf_counter()
+            with ProcessPoolExecutor(max_workers=args.workers) as pool:
+                futs = {pool.submit(run_job, str(out), *j, args.epochs): j for j in jobs}
+                for k, f in enumerate(as_completed(futs), 1):
+                    r = f.result()
+                    print(f"[{k}/{len(jobs)} {time.perf_counter() - t0:.0f} s] {r['key']}: success {100 * r['success']:.0f} %, "
+                          f"train {r['train_s']:.1f} s, eval {r['eval_s']:.1f} s", flush=True)
+    report(out, args.plots)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,189 @@
+"""Behaviour-cloning policies: ``bc`` (an MLP on the current observation) and ``bc-chunk``.
+
+Both map a normalised observation (:class:`~ardemo.learn.spec.Spec`, scaled with the training
+data's statistics) to, per action step, the next joint target **relative to the measured joints**
+(7, normalised) and one gripper logit (> 0 closes). The runner turns that into the spec's action,
+the change of the commanded target: ``a = (q_measured + prediction) - q*_current``. Predicting
+targets against the measured joints (not deltas of the previous command) lets training add
+perturbed-joint copies of the data with exact corrective labels (:mod:`.train`), and keeps one
+step's error from being integrated into the next.
+
+* ``bc``: one action per observation (a chunk of 1), executed every control step.
+* ``bc-chunk``: a chunk of ``chunk`` future actions per observation (as ACT and diffusion policy
+  predict action sequences; here with a plain MLP and an L2 loss). Executed either with
+  **temporal ensembling** (ACT, Zhao et al. 2023): every step a new chunk is predicted and the
+  action applied at step ``t`` is the weighted mean of every stored chunk's prediction for ``t``,
+  weights ``exp(-m * i)`` with ``i = 0`` the oldest prediction; or with a **receding horizon**:
+  predict, apply the first ``receding_steps`` actions open-loop, predict again.
+
+Needs PyTorch (the ``learn`` extra); :func:`~ardemo.learn.errors.require_torch` says what to
+install when it is missing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import LearnError, require_torch
+from .spec import ACTION_DIM, GRIPPER_ACTION, Spec
+
+POLICIES: tuple[str, ...] = ("bc", "bc-chunk")
+EXECUTIONS: tuple[str, ...] = ("ensemble", "receding")
+OBS_STD_FLOOR = 1e-2
+"""Smallest standard deviation an observation column is divided by (constant columns, e.g. an
+unrotated block's quaternion, would otherwise blow up)."""
+ACTION_STD_FLOOR = 1e-4
+"""rad: smallest standard deviation of a joint-target column."""
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """What network and how it acts (stored with every checkpoint).
+
+    Attributes:
+        kind: ``bc`` or ``bc-chunk``.
+        hidden: widths of the hidden layers (ReLU).
+        chunk: actions predicted per observation (1 for ``bc``).
+        execution: ``bc-chunk``: ``ensemble`` (temporal ensembling) or ``receding``.
+        ensemble_decay: ``m`` of the ensembling weights ``exp(-m * i)``.
+        receding_steps: ``receding``: actions applied before predicting again.
+    """
+
+    kind: str = "bc"
+    hidden: tuple[int, ...] = (256, 256)
+    chunk: int = 1
+    execution: str = "ensemble"
+    ensemble_decay: float = 0.1
+    receding_steps: int = 4
+
+    def __post_init__(self) -> None:
+        if self.kind not in POLICIES:
+            raise LearnError(f"unknown policy {self.kind!r}; use {' or '.join(POLICIES)}.")
+        if self.execution not in EXECUTIONS:
+            raise LearnError(f"unknown chunk execution {self.execution!r}; use {' or '.join(EXECUTIONS)}.")
+        if self.kind == "bc" and self.chunk != 1:
+            raise LearnError("a bc policy predicts one action per observation (chunk 1); use bc-chunk for chunks.")
+        if self.kind == "bc-chunk" and (self.chunk < 2 or not 1 <= self.receding_steps <= self.chunk):
+            raise LearnError("a bc-chunk policy needs a chunk of at least 2 actions and 1 <= receding steps <= chunk.")
+        object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+
+    @classmethod
+    def for_kind(cls, kind: str, **kwargs: Any) -> PolicyConfig:
+        """The default config of ``kind`` (``bc-chunk``: a chunk of 8 = 0.32 s at 25 Hz)."""
+        if kind == "bc-chunk":
+            kwargs.setdefault("chunk", 8)
+        return cls(kind=kind, **kwargs)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> PolicyConfig:
+        try:
+            return cls(**{**d, "hidden": tuple(d["hidden"])})
+        except (KeyError, TypeError):
+            raise LearnError("the run's policy settings are malformed; retrain it.") from None
+
+
+@dataclass
+class Normalization:
+    """Scaling of observations and joint deltas (the gripper command is not scaled)."""
+
+    obs_mean: NDArray[np.float64]
+    obs_std: NDArray[np.float64]
+    act_mean: NDArray[np.float64]
+    act_std: NDArray[np.float64]
+
+    @classmethod
+    def fit(cls, obs: NDArray[np.float64], actions: NDArray[np.float64], spec: Spec) -> Normalization:
+        """From training observations (M, D) and joint targets (M, 7+). Observations: per-column mean, but one scale
+        per spec field (the root mean square of its columns' standard deviations), so a column
+        that barely moved in the demonstrations (a roll joint, a quaternion component) is not
+        blown up and small closed-loop deviations in it stay small."""
+        std = obs.std(axis=0)
+        scale = np.empty_like(std)
+        for sl in spec.obs_slices().values():
+            scale[sl] = np.sqrt(np.mean(std[sl] ** 2))
+        return cls(
+            obs_mean=obs.mean(axis=0), obs_std=np.maximum(scale, OBS_STD_FLOOR),
+            act_mean=actions[:, :GRIPPER_ACTION].mean(axis=0),
+            act_std=np.maximum(actions[:, :GRIPPER_ACTION].std(axis=0), ACTION_STD_FLOOR),
+        )
+
+    def to_dict(self) -> dict[str, list[float]]:
+        return {k: np.asarray(v, dtype=np.float64).tolist() for k, v in self.__dict__.items()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Normalization:
+        return cls(**{k: np.asarray(d[k], dtype=np.float64) for k in ("obs_mean", "obs_std", "act_mean", "act_std")})
+
+
+def make_network(cfg: PolicyConfig, obs_dim: int) -> Any:
+    """The MLP: obs_dim -> hidden... -> chunk * 8 outputs (normalised deltas, gripper logit)."""
+    torch = require_torch()
+    layers: list[Any] = []
+    width = obs_dim
+    for h in cfg.hidden:
+        layers += [torch.nn.Linear(width, h), torch.nn.ReLU()]
+        width = h
+    layers.append(torch.nn.Linear(width, cfg.chunk * ACTION_DIM))
+    return torch.nn.Sequential(*layers)
+
+
+@dataclass
+class PolicyRunner:
+    """A trained network acting in closed loop on one episode at a time (numpy in, numpy out)."""
+
+    net: Any
+    cfg: PolicyConfig
+    norm: Normalization
+    _history: list[tuple[int, NDArray[np.float64]]] = field(default_factory=list)
+    _plan: NDArray[np.float64] | None = None
+    _t: int = 0
+
+    def reset(self) -> None:
+        """Forget the previous episode's chunks."""
+        self._history.clear()
+        self._plan = None
+        self._t = 0
+
+    def predict_chunk(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(chunk, 8) for one observation: absolute joint targets (rad) and the gripper logit."""
+        torch = require_torch()
+        obs = np.asarray(obs, dtype=np.float64)
+        x = (obs - self.norm.obs_mean) / self.norm.obs_std
+        with torch.no_grad():
+            y = self.net(torch.as_tensor(x, dtype=torch.float32)[None]).numpy().astype(np.float64)
+        y = y.reshape(self.cfg.chunk, ACTION_DIM)
+        y[:, :GRIPPER_ACTION] = obs[:GRIPPER_ACTION] + y[:, :GRIPPER_ACTION] * self.norm.act_std + self.norm.act_mean
+        return y
+
+    def act(self, obs: NDArray[np.float64], target: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The spec action (8,) for this control step: the change of the commanded joint target
+        ``target`` (rad; the env's ``sim.target``) and the gripper command (+1 close / -1 open).
+        ``obs`` starts with the measured joints (the spec's first field)."""
+        t = self._t
+        self._t += 1
+        if self.cfg.chunk == 1:
+            y = self.predict_chunk(obs)[0]
+        elif self.cfg.execution == "receding":
+            k = t % self.cfg.receding_steps
+            if k == 0 or self._plan is None:
+                self._plan = self.predict_chunk(obs)
+            y = self._plan[k].copy()
+        else:
+            self._history.append((t, self.predict_chunk(obs)))
+            self._history = [(s, c) for s, c in self._history if t - s < self.cfg.chunk]
+            preds = np.array([c[t - s] for s, c in self._history])  # oldest first
+            w = np.exp(-self.cfg.ensemble_decay * np.arange(len(preds)))
+            y = (w[:, None] * preds).sum(axis=0) / w.sum()
+        a = np.empty(ACTION_DIM)
+        a[:GRIPPER_ACTION] = y[:GRIPPER_ACTION] - np.asarray(target, dtype=np.float64)
+        a[GRIPPER_ACTION] = 1.0 if y[GRIPPER_ACTION] > 0 else -1.0
+        return a

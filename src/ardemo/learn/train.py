@@ -1,0 +1,383 @@
+"""Train BC policies on a dataset: select episodes -> learning data -> one policy per task -> a run.
+
+A **run directory** holds:
+
+* ``config.json``: everything that made the run (dataset, the exact episode ids, training and
+  policy settings, spec version, versions of ardemo/torch/numpy, the dropped episodes and why).
+  ``ardemo train --config RUN/config.json --out RUN2`` (:func:`train_from_config`) repeats it and,
+  on the same machine, gives the same weights bit for bit (seeded init and shuffling, one thread).
+* ``<task>.pt``: per task, the network weights with the normalisation statistics, the spec, the
+  policy settings, the training scenes (evaluation avoids them) and the longest demonstration.
+* ``train_log.json``: the mean loss per epoch per task, samples, wall time.
+
+Training is supervised learning on the fixed-rate data of :mod:`ardemo.learn.data`: Adam,
+cosine-decayed learning rate, mini-batches; loss = MSE of the normalised joint targets (relative
+to the measured joints, see :mod:`.policy`) + binary cross-entropy of the gripper command, over
+every step of the chunk. The data are augmented with copies whose arm joints are perturbed
+(observations recomputed with FK), labelled with the same targets: corrective labels for free. Small MLPs on low-dimensional
+data: seconds to a minute per task on one CPU thread.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import shlex
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..dataset import Dataset
+from .data import Drop, LearningEpisode, build_learning_data, describe_drops
+from .errors import LearnError, require_torch
+from .policy import ACTION_DIM, GRIPPER_ACTION, Normalization, PolicyConfig, make_network
+from .spec import SPEC_VERSION, Spec
+
+RUN_FORMAT = "ardemo.learn.run/1"
+"""Version of the run directory layout and checkpoint contents."""
+CONFIG_FILE = "config.json"
+IDLE_KEEP_NEAR_GRIPPER_S = 0.4
+"""s: idle steps this soon after a gripper command change are kept (the fingers are moving)."""
+LOG_FILE = "train_log.json"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation settings (stored in ``config.json``).
+
+    Attributes:
+        epochs: passes over the training samples.
+        seed: seeds weight init and shuffling.
+        batch_size: samples per gradient step.
+        lr: Adam's initial learning rate (cosine-decayed to 0 over the run).
+        weight_decay: Adam's L2 penalty.
+        joint_noise: rad, std of the joint perturbation of the extra copies of the data (0: none).
+        noise_copies: perturbed copies of every sample; each epoch every sample is drawn from the
+            data or one of its copies at random. The labels of a copy are the same next joint
+            targets, now relative to the perturbed joints: they say how to get back onto the
+            demonstrated path, which plain BC never sees (its errors compound).
+        idle_threshold: rad per step; steps whose commanded target moves less are left out of
+            training (except just after gripper changes and the final hold; 0: keep all), see
+            :func:`active_steps`.
+        gripper_lead: the gripper label of step ``k`` is the command of step ``k + lead``: the
+            policy closes and opens that many steps (0.12 s) before the demonstrator did, so a
+            resting state just before a grasp is labelled with the grasp, not with the wait.
+        threads: torch threads (1 keeps runs bit-reproducible and the 2-core machine shared).
+    """
+
+    epochs: int = 100
+    seed: int = 0
+    batch_size: int = 256
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    joint_noise: float = 0.01
+    noise_copies: int = 4
+    idle_threshold: float = 0.015
+    gripper_lead: int = 6
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0 or self.threads < 1 or self.joint_noise < 0 or self.noise_copies < 0:
+            raise LearnError("epochs, batch size, learning rate and threads must be positive (and the noise not negative).")
+
+
+@dataclass
+class TaskReport:
+    """How one task's policy trained."""
+
+    task: str
+    episodes: int
+    samples: int
+    epochs: int
+    first_loss: float
+    final_loss: float
+    seconds: float
+    losses: list[float] = field(default_factory=list)
+
+
+@dataclass
+class TrainReport:
+    """What :func:`train_run` did: per-task reports, the dropped episodes, where things went."""
+
+    run: Path
+    tasks: list[TaskReport]
+    drops: list[Drop]
+    selection_summary: str = ""
+    files: list[Path] = field(default_factory=list)
+    build_seconds: float = 0.0
+
+
+ProgressFn = Callable[[str, int, int, float], None]
+"""``progress(task, epoch_done, epochs, mean_loss_of_that_epoch)``."""
+
+
+def select_ids(ds: Dataset, accepted_only: bool = False, task: str | None = None) -> tuple[list[str], str]:
+    """The episodes a command uses (DESIGN: complete; rejected never; unreviewed unless
+    ``accepted_only``) and the selection's summary line."""
+    select = getattr(ds, "select", None)
+    if select is not None:
+        sel = select(task=task, accepted_only=accepted_only)
+        return list(sel.ids), sel.summary()
+    if accepted_only:  # pragma: no cover - only before the store has verdicts
+        raise LearnError("this dataset store has no review verdicts yet, so --accepted-only cannot select anything.")
+    return list(ds.ids(task=task, complete=True)), ""
+
+
+def _chunk_labels(ep: LearningEpisode, chunk: int, lead: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Per step ``k``: the commanded joint targets of steps ``k+1 .. k+chunk`` (T, chunk, 7; past
+    the end the last target, i.e. hold) and the gripper commands of steps ``k+lead ..
+    k+lead+chunk-1`` (T, chunk; past the end the last)."""
+    n = len(ep)
+    idx = np.arange(n)[:, None] + np.arange(chunk)[None, :]
+    targets = ep.targets[np.minimum(idx + 1, n)]
+    grip = ep.actions[np.minimum(idx + lead, n - 1), GRIPPER_ACTION]
+    return targets, grip
+
+
+def active_steps(ep: LearningEpisode, idle_threshold: float, lead: int = 0, near_gripper_s: float = IDLE_KEEP_NEAR_GRIPPER_S) -> np.ndarray:
+    """Mask (T,) of the steps training uses: every step where the commanded joint target moves
+    by at least ``idle_threshold`` rad (L2 over the arm), the ``lead`` steps before a gripper
+    command change (their labels are already the new command, see ``TrainConfig.gripper_lead``),
+    the change and the ``near_gripper_s`` after it (the fingers are moving), and the hold after
+    the last move.
+
+    Why: a person dwells at waypoints, before starting and before pinching, so the demos hold
+    many steps where the arm rests in a state from which it later moves on or grasps; their
+    labels contradict each other (rest or go?) and a BC policy learns a standstill there. Such
+    idle steps are dropped, as OpenVLA and others drop no-op actions; what is left at a resting
+    state is the move (or the gripper change) that followed the rest."""
+    if idle_threshold <= 0:
+        return np.ones(len(ep), dtype=bool)
+    speed = np.linalg.norm(ep.actions[:, :GRIPPER_ACTION], axis=1)
+    keep = speed >= idle_threshold
+    change = np.flatnonzero(np.diff(ep.actions[:, GRIPPER_ACTION]) != 0) + 1
+    near = int(round(near_gripper_s / ep.spec.control_dt))
+    for c in change:
+        keep[max(0, c - lead):c + near + 1] = True
+    moving = np.flatnonzero(speed >= idle_threshold)
+    if moving.size:
+        keep[moving[-1]:] = True
+    return keep
+
+
+def _training_arrays(episodes: list[LearningEpisode], policy: PolicyConfig, train: TrainConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Observations (C, M, D), joint targets (M, H, 7), gripper labels (M, H) and joints (C, M, 7)
+    of the training samples; copy 0 is the data, copies 1.. have the arm's joints perturbed
+    (Gaussian, ``train.joint_noise`` rad) with FK-consistent observations, so that the labels
+    (next targets relative to the measured joints) point back to the demonstrated path."""
+    from ..robot.kinematics import FetchKinematics
+
+    spec = episodes[0].spec
+    masks = [active_steps(e, train.idle_threshold, train.gripper_lead) for e in episodes]
+    obs = np.concatenate([e.obs[m] for e, m in zip(episodes, masks)])
+    labels = [_chunk_labels(e, policy.chunk, train.gripper_lead) for e in episodes]
+    targets = np.concatenate([t[m] for (t, _), m in zip(labels, masks)])
+    grip = np.concatenate([g[m] for (_, g), m in zip(labels, masks)])
+    joints = spec.obs_field(obs, "joints")
+    obs_c, joints_c = [obs], [joints]
+    if train.joint_noise > 0 and train.noise_copies > 0:
+        rng = np.random.default_rng(train.seed)
+        kin = FetchKinematics()
+        for _ in range(train.noise_copies):
+            q = joints + rng.normal(0.0, train.joint_noise, size=joints.shape)
+            ee_pos, ee_quat = kin.fk_many(q)
+            obs_c.append(spec.with_arm(obs, q, ee_pos, ee_quat))
+            joints_c.append(q)
+    return np.stack(obs_c), targets, grip, np.stack(joints_c)
+
+
+def train_policy(
+    episodes: list[LearningEpisode], policy: PolicyConfig, train: TrainConfig, progress: ProgressFn | None = None,
+) -> tuple[dict[str, Any], TaskReport]:
+    """Train one policy on one task's learning data; returns (checkpoint dict, report)."""
+    torch = require_torch()
+    if not episodes:
+        raise LearnError("there are no successful demonstrations to train on.")
+    tasks = {e.task for e in episodes}
+    if len(tasks) != 1:
+        raise LearnError(f"one policy is trained per task; got {', '.join(sorted(tasks))}.")
+    task = episodes[0].task
+    spec: Spec = episodes[0].spec
+    obs_c, targets, grip, joints_c = _training_arrays(episodes, policy, train)
+    rel = targets[None] - joints_c[:, :, None, :]  # (C, M, H, 7): next targets relative to the measured joints
+    norm = Normalization.fit(obs_c[0], rel[:, :, 0, :].reshape(-1, rel.shape[-1]), spec)
+    x = (obs_c - norm.obs_mean) / norm.obs_std
+    y = np.empty(rel.shape[:3] + (ACTION_DIM,))
+    y[..., :GRIPPER_ACTION] = (rel - norm.act_mean) / norm.act_std
+    y[..., GRIPPER_ACTION] = (grip > 0)[None].astype(np.float64)
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(train.threads)
+    t0 = time.perf_counter()
+    try:
+        torch.manual_seed(train.seed)
+        gen = torch.Generator().manual_seed(train.seed)
+        net = make_network(policy, spec.obs_dim)
+        X = torch.as_tensor(x, dtype=torch.float32)
+        Y = torch.as_tensor(y, dtype=torch.float32)
+        copies, m = X.shape[0], X.shape[1]
+        steps_per_epoch = max(1, int(np.ceil(m / train.batch_size)))
+        opt = torch.optim.Adam(net.parameters(), lr=train.lr, weight_decay=train.weight_decay)
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=train.epochs * steps_per_epoch)
+        bce = torch.nn.BCEWithLogitsLoss()
+        losses: list[float] = []
+        for epoch in range(train.epochs):
+            perm = torch.randperm(m, generator=gen)
+            which = torch.randint(0, copies, (m,), generator=gen)
+            total = 0.0
+            for b in range(steps_per_epoch):
+                idx = perm[b * train.batch_size:(b + 1) * train.batch_size]
+                c = which[idx]
+                xb, yb = X[c, idx], Y[c, idx]
+                out = net(xb).reshape(len(idx), policy.chunk, ACTION_DIM)
+                loss = torch.mean((out[..., :GRIPPER_ACTION] - yb[..., :GRIPPER_ACTION]) ** 2) + bce(out[..., GRIPPER_ACTION], yb[..., GRIPPER_ACTION])
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                sched.step()
+                total += float(loss.detach()) * len(idx)
+            losses.append(total / m)
+            if progress is not None:
+                progress(task, epoch + 1, train.epochs, losses[-1])
+    finally:
+        torch.set_num_threads(threads)
+    seconds = time.perf_counter() - t0
+    ckpt = {
+        "format": RUN_FORMAT, "task": task, "spec": spec.to_dict(), "policy": policy.to_dict(), "train": asdict(train),
+        "norm": norm.to_dict(), "state_dict": net.state_dict(), "max_steps": int(max(len(e) for e in episodes)),
+        "train_scenes": [{k: np.asarray(v).tolist() for k, v in e.scene.items()} for e in episodes],
+        "episodes": [e.id for e in episodes],
+    }
+    report = TaskReport(task=task, episodes=len(episodes), samples=m, epochs=train.epochs, first_loss=losses[0],
+                        final_loss=losses[-1], seconds=seconds, losses=losses)
+    return ckpt, report
+
+
+def _prepare_out(out: Path) -> Path:
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise LearnError(f"{out} exists and is not a folder.")
+    if out.is_dir() and any(out.iterdir()) and not (out / CONFIG_FILE).exists():
+        raise LearnError(f"{out} is a non-empty folder that is not a training run; pick another --out.")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def _versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for pkg in ("ardemo", "torch", "numpy", "mujoco"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:  # pragma: no cover
+            out[pkg] = "?"
+    return out
+
+
+def train_episodes(
+    episodes: list[LearningEpisode], out: str | os.PathLike[str], policy: PolicyConfig, train: TrainConfig,
+    config: dict[str, Any] | None = None, progress: ProgressFn | None = None,
+) -> list[TaskReport]:
+    """Train one policy per task of ``episodes`` and write the run to ``out`` (checkpoints, log,
+    ``config.json`` = ``config`` plus the settings)."""
+    torch = require_torch()
+    out = _prepare_out(Path(out))
+    reports = []
+    by_task: dict[str, list[LearningEpisode]] = {}
+    for e in episodes:
+        by_task.setdefault(e.task, []).append(e)
+    for task in sorted(by_task):
+        ckpt, rep = train_policy(by_task[task], policy, train, progress)
+        torch.save(ckpt, out / f"{task}.pt")
+        reports.append(rep)
+    cfg = {
+        "format": RUN_FORMAT, "spec_version": SPEC_VERSION, "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        **(config or {}), "tasks": sorted(by_task), "policy": policy.to_dict(), "train": asdict(train), "versions": _versions(),
+    }
+    (out / CONFIG_FILE).write_text(json.dumps(cfg, indent=2))
+    (out / LOG_FILE).write_text(json.dumps([asdict(r) for r in reports], indent=2))
+    return reports
+
+
+def train_run(
+    dataset: str | os.PathLike[str], out: str | os.PathLike[str], policy: PolicyConfig | None = None,
+    train: TrainConfig | None = None, *, accepted_only: bool = False, task: str | None = None,
+    ids: list[str] | None = None, progress: ProgressFn | None = None, build_progress: Callable[[int], None] | None = None,
+    on_selected: Callable[[int], None] | None = None,
+) -> TrainReport:
+    """``ardemo train``: select the dataset's episodes (or use ``ids``), build learning data,
+    train one policy per task into the run directory ``out``.
+
+    LearnError for an empty dataset, a dataset none of whose episodes replays successfully, or
+    an unusable ``out``. ``on_selected(n)`` is called with the number of episodes selected
+    (before the replays, e.g. to size a progress bar).
+    """
+    require_torch()  # before minutes of replays, not after
+    policy = policy or PolicyConfig()
+    train = train or TrainConfig()
+    out = _prepare_out(Path(out))
+    ds = Dataset.open(Path(dataset))
+    summary = ""
+    if ids is None:
+        ids, summary = select_ids(ds, accepted_only=accepted_only, task=task)
+    if not ids:
+        what = f" {task}" if task else ""
+        raise LearnError(f"{ds.path} has no complete{what} episodes to train on{'; ' + summary if summary else ''}.")
+    if on_selected is not None:
+        on_selected(len(ids))
+    t0 = time.perf_counter()
+    episodes, drops = build_learning_data(ds, ids, progress=build_progress)
+    build_s = time.perf_counter() - t0
+    if not episodes:
+        first = describe_drops(drops[:1])[0]
+        raise LearnError(f"none of the {len(ids)} episodes of {ds.path} replays successfully, so there is nothing to train on (e.g. {first}).")
+    config = {
+        "command": shlex.join(["ardemo", "train", str(ds.path), "--out", str(out), "--policy", policy.kind, "--epochs", str(train.epochs),
+                               "--seed", str(train.seed)] + (["--accepted-only"] if accepted_only else [])),
+        "dataset": str(Path(ds.path).resolve()), "accepted_only": accepted_only, "task": task, "ids": list(ids),
+        "drops": [asdict(d) for d in drops], "selection": summary,
+    }
+    reports = train_episodes(episodes, out, policy, train, config=config, progress=progress)
+    files = [out / CONFIG_FILE, out / LOG_FILE] + [out / f"{r.task}.pt" for r in reports]
+    return TrainReport(run=out, tasks=reports, drops=drops, selection_summary=summary, files=files, build_seconds=build_s)
+
+
+def read_config(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """A run's ``config.json`` (``path``: the file or its run directory); LearnError if it is not one."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / CONFIG_FILE
+    try:
+        cfg = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise LearnError(f"{p} does not exist; give a training run's folder or its {CONFIG_FILE}.") from None
+    except (OSError, ValueError):
+        raise LearnError(f"{p} is not a readable training-run config.") from None
+    if not isinstance(cfg, dict) or cfg.get("format") != RUN_FORMAT:
+        found = cfg.get("format") if isinstance(cfg, dict) else None
+        raise LearnError(f"{p} is a run of format {found!r}, not {RUN_FORMAT!r}; retrain it with this ardemo.")
+    if cfg.get("spec_version") != SPEC_VERSION:
+        raise LearnError(f"{p} was trained with observation/action spec {cfg.get('spec_version')!r}; this ardemo uses {SPEC_VERSION!r}, so retrain it.")
+    return cfg
+
+
+def train_from_config(
+    config: str | os.PathLike[str], out: str | os.PathLike[str], progress: ProgressFn | None = None,
+    build_progress: Callable[[int], None] | None = None,
+) -> TrainReport:
+    """Repeat the run that ``config`` (a ``config.json``) describes into ``out``."""
+    cfg = read_config(config)
+    try:
+        policy = PolicyConfig.from_dict(cfg["policy"])
+        train = TrainConfig(**cfg["train"])
+        dataset, ids = cfg["dataset"], list(cfg["ids"])
+    except (KeyError, TypeError) as exc:
+        raise LearnError(f"{config} lacks the run setting {exc}; it cannot be repeated.") from None
+    return train_run(dataset, out, policy, train, accepted_only=bool(cfg.get("accepted_only")), task=cfg.get("task"),
+                     ids=ids, progress=progress, build_progress=build_progress)
