@@ -3,7 +3,8 @@
 synthesize (the synthetic AR demonstrator, through the live CaptureSession) -> record -> process
 (Algorithm 1 key points + key-preserving downsampling) -> replay raw and processed episodes in our
 joint-driven MuJoCo Fetch and in the stock gymnasium-robotics envs -> the trajectory figure and
-one video per task. Every file written is named in the report.
+one video per task -> a short BC run (bc-chunk) on the processed demonstrations and its closed-loop
+success. Every file written is named in the report.
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ class QuickstartReport:
     lines: list[str] = field(default_factory=list)
     replay: list[dict] = field(default_factory=list)
     """Per (episodes, task, judge): success rate and mean final distance."""
+    bc: list[dict] = field(default_factory=list)
+    """Per task: demonstrations trained on and closed-loop success of the quickstart's BC run."""
 
 
 def recording_table(ds: Dataset) -> Table:
@@ -104,8 +107,9 @@ def _fresh_dataset(path: Path, name: str) -> Dataset:
     return Dataset.create(path, name=name)
 
 
-def run_quickstart(out: Path, n: int = 3, seed: int = 0, bar: Progress | None = None, videos: bool = True) -> QuickstartReport:
-    """Run the whole embedded default into ``out`` (its ``raw``/``processed`` datasets are remade)."""
+def run_quickstart(out: Path, n: int = 3, seed: int = 0, bar: Progress | None = None, videos: bool = True, learn: bool = True) -> QuickstartReport:
+    """Run the whole embedded default into ``out`` (its ``raw``/``processed`` datasets are remade);
+    ``learn``: end with a short BC run on the processed demonstrations (needs the learn extra)."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise DatasetError(f"{out} exists and is not a folder.")
@@ -152,4 +156,45 @@ def run_quickstart(out: Path, n: int = 3, seed: int = 0, bar: Progress | None = 
                 path = render_episode_video(processed.load(ids[0]), video_dir / f"{task}.mp4")
                 report.lines.append(f"video ({task}, processed): {path}")
             advance(1)
+    if learn:
+        _quick_bc(processed, out / "bc-run", report, step, seed=seed)
     return report
+
+
+QUICK_BC_EPISODES = 10
+"""Closed-loop evaluation episodes per task of the quickstart's BC run."""
+
+
+def _quick_bc(processed: Dataset, run: Path, report: QuickstartReport, step, seed: int = 0) -> None:
+    """A short BC run on the processed demonstrations: bc-chunk per task, then its success on
+    fresh scenes (skipped with a note when torch, the learn extra, is missing)."""
+    from .learn import MissingExtraError
+    from .learn.evaluate import evaluate, success_rate
+    from .learn.policy import PolicyConfig
+    from .learn.train import TrainConfig, train_run
+
+    try:
+        advance = step("BC: replay processed demos for learning data", len(processed))
+        jobs: dict[str, object] = {}
+
+        def epoch(task: str, done: int, total: int, loss: float) -> None:
+            if task not in jobs:
+                jobs[task] = step(f"BC: train {task}", total)
+            jobs[task]()
+
+        result = train_run(processed.path, run, PolicyConfig.for_kind("bc-chunk"), TrainConfig(epochs=100, seed=seed),
+                           progress=epoch, build_progress=advance)
+    except MissingExtraError as exc:
+        report.lines.append(f"skipped the BC run: {exc}")
+        return
+    table = Table(title=f"BC (bc-chunk) trained on the processed demonstrations, closed loop on {QUICK_BC_EPISODES} fresh scenes per task")
+    for col in ("task", "demos", "train s", "success", "mean final distance mm"):
+        table.add_column(col, justify="left" if col == "task" else "right")
+    for r in result.tasks:
+        advance = step(f"BC: evaluate {r.task}", QUICK_BC_EPISODES)
+        rows = evaluate(run, r.task, episodes=QUICK_BC_EPISODES, seed=seed, progress=advance)
+        report.bc.append({"task": r.task, "demos": r.episodes, "success_rate": success_rate(rows)})
+        table.add_row(r.task, str(r.episodes), f"{r.seconds:.0f}", f"{success_rate(rows):.0%} ({sum(x.success for x in rows)}/{len(rows)})",
+                      f"{1000 * np.mean([x.final_distance for x in rows]):.0f}")
+    report.tables.append(table)
+    report.lines.append(f"BC run (policies, config.json): {run}  (a few demonstrations only; see docs/learning.md for 25)")
