@@ -42,7 +42,7 @@ EVAL_SEED = 1000
 
 def prepare_datasets(out: Path, n_max: int) -> None:
     """Raw demonstrations (``n_max`` per task) and the processed variants, created once."""
-    from ardemo.capture import synthesize_dataset
+    from ardemo.demonstrator.record import synthesize_dataset
     from ardemo.dataset import Dataset
     from ardemo.processing import process_dataset
 

@@ -9,16 +9,20 @@ EXTRAS="dev"
 EXTRAS="$EXTRAS,learn"
 
 # extras for generation / fan-out (issue 11):
+EXTRAS="$EXTRAS,ray"
 
 # extras for review / viewer (issue 12):
+EXTRAS="$EXTRAS,view"
 
 source "$(dirname "$0")/_venv.sh" "$EXTRAS"
 
 bash scripts/install_browser.sh
 
 # system installs for the real Fetch (issue 9):
+bash scripts/install_ros.sh   # Debian ros_comm (rospy, actionlib, rosmaster, messages) + .pth into .venv
 
 # separate venvs for export readers (issue 10):
+bash scripts/install_interop.sh || echo "warning: .venv-interop (export readers) could not be made; tests/test_export_interop.py will fail" >&2
 
 # installs for generation / fan-out (issue 11):
 

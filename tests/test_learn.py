@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ardemo.capture.synthetic import synthesize_dataset
+from ardemo.demonstrator.record import synthesize_dataset
 from ardemo.dataset import Dataset
 from ardemo.learn import LearnError, build_learning_data, resample, spec_for
 from ardemo.learn.spec import SPEC_VERSION
@@ -171,6 +171,15 @@ def test_cli_train_eval_and_missing_torch(demos, tmp_path):
     assert "reach3" in r.stdout and "config.json" in r.stdout
     r = subprocess.run([*ardemo, "eval", str(tmp_path / "run"), "--task", "pick_place"], capture_output=True, text=True, env=env)
     assert r.returncode == 1 and r.stderr.strip().count("\n") == 0 and "not on pick_place" in r.stderr
+    # review verdicts decide what trains: rejected never, unreviewed unless --accepted-only
+    ds = Dataset.open(proc.path)
+    first = ds.ids()[0]
+    ds.set_verdict(first, "rejected", reason="test")
+    try:
+        r = subprocess.run([*ardemo, "train", str(proc.path), "--out", str(tmp_path / "acc"), "--accepted-only"], capture_output=True, text=True, env=env)
+        assert r.returncode == 1 and "no complete episodes to train on; skipped 1 rejected, 1 unreviewed" in r.stderr, r.stderr
+    finally:
+        ds.set_verdict(first, None)
     # without torch (an interpreter that cannot import it): one sentence naming the extra
     no_torch = "import sys; sys.modules['torch'] = None; from ardemo.cli import main; sys.argv = ['ardemo'] + sys.argv[1:]; main()"
     r = subprocess.run([sys.executable, "-c", no_torch, "train", str(proc.path), "--out", str(tmp_path / "nt")], capture_output=True, text=True, env=env)

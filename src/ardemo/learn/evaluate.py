@@ -213,47 +213,82 @@ def rollout_episode(pol: LoadedPolicy, ro: Rollout, scene: dict[str, np.ndarray]
     )
 
 
+_WORKER_POLICIES: dict[tuple[int, str, str], tuple[LoadedPolicy, FetchJointEnv]] = {}
+"""(pid, run, task) -> the policy and env a worker process evaluates with (loaded once per
+process; many episodes run per worker)."""
+
+
+@dataclass(frozen=True)
+class EvalJob:
+    """One item of :func:`evaluate` over an ``ardemo.run`` executor: roll the run's ``task``
+    policy out in one ``(index, seed, scene)``. Picklable; returns the :class:`Rollout`."""
+
+    run: str
+    task: str
+    horizon: int
+
+    def __call__(self, item: tuple[int, int, dict[str, np.ndarray]]) -> Rollout:
+        torch = require_torch()
+        key = (os.getpid(), self.run, self.task)
+        if key not in _WORKER_POLICIES:
+            pol = load_policy(self.run, self.task)
+            _WORKER_POLICIES[key] = (pol, FetchJointEnv(self.task, control_dt=pol.spec.control_dt))
+        pol, env = _WORKER_POLICIES[key]
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            return rollout(pol, env, item[2], self.horizon)
+        finally:
+            torch.set_num_threads(threads)
+
+
 def evaluate(
     run: str | os.PathLike[str], task: str, episodes: int = 50, seed: int = 0, *,
     save_rollouts: str | os.PathLike[str] | None = None, video_dir: str | os.PathLike[str] | None = None,
     videos: int = 3, max_steps: int | None = None, progress: Callable[[int], None] | None = None,
+    executor: Any = None,
 ) -> list[EvalRow]:
     """``ardemo eval``: ``episodes`` closed-loop episodes of ``run``'s ``task`` policy on fresh
     scenes (see the module docstring); rows in episode order. ``save_rollouts``: a dataset
     folder (created or appended to) that receives every rollout; ``video_dir``: MP4s of the first
-    ``videos`` rollouts. Runs in this process, one episode after another (the ``run/`` executor
-    was not available when this was written)."""
-    torch = require_torch()
+    ``videos`` rollouts. ``executor``: an ``ardemo.run`` executor to fan the episodes out on
+    (local processes, Ray); None: one after another in this process."""
+    from ..run import InlineExecutor
+
     if episodes < 1:
         raise LearnError("evaluate at least one episode.")
     pol = load_policy(run, task)
     horizon = max_steps or min(MAX_EPISODE_STEPS, int(np.ceil(HORIZON_FACTOR * pol.max_steps)))
     scenes = eval_scenes(task, episodes, seed, pol.train_scenes)
     out_ds = Dataset.open_or_create(Path(save_rollouts), name="policy-rollouts") if save_rollouts is not None else None
-    kin = FetchKinematics()
-    env = FetchJointEnv(task, control_dt=pol.spec.control_dt)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    rows: list[EvalRow] = []
+    job = EvalJob(str(run), task, horizon)
+    items = [(i, s, scene) for i, (s, scene) in enumerate(scenes)]
+    ex = executor or InlineExecutor()
     try:
-        for i, (s, scene) in enumerate(scenes):
-            ro = rollout(pol, env, scene, horizon)
-            rid = ""
-            if out_ds is not None or (video_dir is not None and i < videos):
-                ep = rollout_episode(pol, ro, scene, kin)
-                if out_ds is not None:
-                    rid = out_ds.write_episode(ep)
-                if video_dir is not None and i < videos:
-                    from ..sim.video import render_episode_video
-
-                    render_episode_video(ep, Path(video_dir) / f"{task}-{i:03d}-{'success' if ro.success else 'failure'}.mp4")
-            rows.append(EvalRow(run=str(run), task=task, episode=i, success=ro.success, final_distance=ro.final_distance,
-                                steps=ro.steps, scene_seed=s, rollout=rid))
-            if progress is not None:
-                progress(1)
+        outcomes = ex.map(job, items, progress=None if progress is None else (lambda done, total: progress(1)))
     finally:
-        torch.set_num_threads(threads)
-        env.close()
+        if executor is None:
+            ex.close()
+        for k in [k for k in _WORKER_POLICIES if k[0] == os.getpid()]:
+            _WORKER_POLICIES.pop(k)[1].close()
+    kin = FetchKinematics()
+    rows: list[EvalRow] = []
+    for o in outcomes:
+        i, s, scene = o.item
+        if not o.ok:
+            raise LearnError(f"evaluation episode {i} of {task} failed: {o.error}")
+        ro: Rollout = o.value
+        rid = ""
+        if out_ds is not None or (video_dir is not None and i < videos):
+            ep = rollout_episode(pol, ro, scene, kin)
+            if out_ds is not None:
+                rid = out_ds.write_episode(ep)
+            if video_dir is not None and i < videos:
+                from ..sim.video import render_episode_video
+
+                render_episode_video(ep, Path(video_dir) / f"{task}-{i:03d}-{'success' if ro.success else 'failure'}.mp4")
+        rows.append(EvalRow(run=str(run), task=task, episode=i, success=ro.success, final_distance=ro.final_distance,
+                            steps=ro.steps, scene_seed=s, rollout=rid))
     return rows
 
 

@@ -117,15 +117,10 @@ ProgressFn = Callable[[str, int, int, float], None]
 
 
 def select_ids(ds: Dataset, accepted_only: bool = False, task: str | None = None) -> tuple[list[str], str]:
-    """The episodes a command uses (DESIGN: complete; rejected never; unreviewed unless
-    ``accepted_only``) and the selection's summary line."""
-    select = getattr(ds, "select", None)
-    if select is not None:
-        sel = select(task=task, accepted_only=accepted_only)
-        return list(sel.ids), sel.summary()
-    if accepted_only:  # pragma: no cover - only before the store has verdicts
-        raise LearnError("this dataset store has no review verdicts yet, so --accepted-only cannot select anything.")
-    return list(ds.ids(task=task, complete=True)), ""
+    """The episodes a command uses (complete; rejected never; unreviewed unless
+    ``accepted_only``) and the selection's summary line (``Dataset.select``)."""
+    sel = ds.select(task=task, accepted_only=accepted_only)
+    return list(sel.ids), sel.summary()
 
 
 def _chunk_labels(ep: LearningEpisode, chunk: int, lead: int = 0) -> tuple[np.ndarray, np.ndarray]:
