@@ -21,7 +21,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from ardemo.capture import synthesize_dataset
+from ardemo.demonstrator import synthesize_dataset
 from ardemo.dataset import Dataset
 from ardemo.generate import generate_dataset
 from ardemo.run import make_executor

@@ -38,17 +38,24 @@ def _check_task(task: str) -> str:
     return task
 
 
-def catalog_table(ds, title: str | None = None, limit: int | None = None) -> Table:
-    """A rich table of a dataset's catalog (one row per episode; the first ``limit`` ones)."""
+def catalog_table(ds, title: str | None = None, verdict: str | None = None, limit: int | None = None) -> Table:
+    """A rich table of a dataset's catalog (one row per episode; only those with ``verdict``
+    "accepted", "rejected" or "unreviewed" when given; the first ``limit`` ones)."""
     total = len(ds)
     table = Table(title=title or f"{ds.path}  ({total} episodes)")
-    if limit is not None and total > limit:
-        table.caption = f"the first {limit} of {total} episodes (--limit 0 shows all)"
-    for col in ("episode", "task", "source", "operator", "samples", "duration s", "complete", "parent"):
+    rows = ds.catalog(verdict=verdict, limit=limit)
+    if limit is not None and len(rows) == limit:
+        table.caption = f"the first {limit} {'' if verdict is None else verdict + ' '}episodes of {total} (--limit 0 shows all)"
+    for col in ("episode", "task", "source", "operator", "samples", "duration s", "complete", "parent", "verdict"):
         table.add_column(col, justify="right" if col in ("samples", "duration s") else "left")
-    for row in ds.catalog(limit=limit):
-        table.add_row(row.id, row.task, row.source, row.operator, str(row.n_samples), f"{row.duration_s:.2f}", "yes" if row.complete else "[red]no[/]", row.parent or "")
+    for row in rows:
+        table.add_row(row.id, row.task, row.source, row.operator, str(row.n_samples), f"{row.duration_s:.2f}", "yes" if row.complete else "[red]no[/]", row.parent or "", verdict_text(row.verdict))
     return table
+
+
+def verdict_text(verdict: str | None) -> str:
+    """A verdict for a rich table: green accepted, red rejected, dim unreviewed."""
+    return {"accepted": "[green]accepted[/]", "rejected": "[red]rejected[/]"}.get(verdict or "", "[dim]unreviewed[/]")
 
 
 @app.command()
@@ -60,7 +67,7 @@ def synth(
     no_noise: bool = typer.Option(False, "--no-noise", help="turn every tracking/tremor/calibration noise term off"),
 ) -> None:
     """Synthesize demonstrations with the synthetic AR demonstrator, recorded through the live pipeline."""
-    from .capture.synthetic import synthesize_dataset
+    from .demonstrator import synthesize_dataset
     from .dataset import Dataset
     from .demonstrator import DemonstratorConfig
 
@@ -70,23 +77,34 @@ def synth(
     ds = Dataset.open_or_create(out)
     start = len(ds.ids(task=task))
     config = DemonstratorConfig(noise=not no_noise) if no_noise else DemonstratorConfig()
-    with progress_bar() as bar:
+    from .review import QualityAssessor, assess_take, load_rules
+
+    rules = load_rules(ds.path)
+    with progress_bar() as bar, QualityAssessor() as qa:
         job = bar.add_task(f"synth {task}", total=n)
-        ids = synthesize_dataset(ds, task, n, seed=seed, config=config, start_index=start, progress=lambda k: bar.advance(job, k))
+        takes = []
+        ids = synthesize_dataset(ds, task, n, seed=seed, config=config, start_index=start, progress=lambda k: bar.advance(job, k),
+                                 on_take=lambda eid: takes.append(assess_take(ds, eid, qa, rules)))
     console.print(f"recorded {len(ids)} {task} episodes into {ds.path}")
+    auto = [t for t in takes if t.auto_rejected]
+    if auto:
+        console.print(f"the quality rules rejected {len(auto)}: " + "; ".join(f"{t.episode} ({t.verdict_reason})" for t in auto))
 
 
 @app.command()
 def info(
     dataset: Path = typer.Argument(..., help="dataset folder"),
+    verdict: Optional[str] = typer.Option(None, "--verdict", help="only episodes that are accepted, rejected or unreviewed"),
     limit: int = typer.Option(50, "--limit", help="episodes listed one per row (0 = all); the summary always covers all"),
     check: bool = typer.Option(False, "--check", help="check every episode file, even in a large folder unchanged since its last check"),
 ) -> None:
     """Print a dataset's catalog as a table and a summary (human vs generated, verdicts, validation); exit 1 if some episode file is damaged."""
     from .dataset import Dataset
 
+    if verdict is not None and verdict not in ("accepted", "rejected", "unreviewed"):
+        raise typer.BadParameter("choose accepted, rejected or unreviewed.", param_hint="--verdict")
     ds = Dataset.open(dataset, full_check=check)
-    console.print(catalog_table(ds, limit=limit or None))
+    console.print(catalog_table(ds, verdict=verdict, limit=limit or None))
     console.print(summary_table(ds))
     for problem in ds.problems:
         err_console.print(f"error: {problem}", markup=False, highlight=False)
@@ -261,9 +279,9 @@ def serve(
     ros_tcp_port: int = typer.Option(10000, "--ros-tcp-port", help="ROS-TCP endpoint port (0 = any free port, -1 = none)"),
     calibration: Optional[Path] = typer.Option(None, "--calibration", help="headset->robot calibration JSON (default: the documented default alignment)"),
     operator: str = typer.Option("", "--operator", help="operator name recorded with each take"),
-    ros_allow: list[str] = typer.Option([], "--ros-allow", help="ROS-TCP client address or network allowed beyond loopback (repeat, or comma-separate)"),
+    ros_allow: list[str] = typer.Option([], "--ros-allow", help="ROS-TCP client address or network allowed (repeat, or comma-separate); the list is exact: add localhost to keep loopback. Default: loopback only"),
     scene_seed: int = typer.Option(0, "--scene-seed", help="seed of the task scene (block, goal, waypoints) shown in the headset"),
-    ik_processes: int = typer.Option(0, "--ik-processes", help="run the headsets' IK in this many worker processes (for many headsets on a many-core host; 0 = in the server process)"),
+    ik_processes: int = typer.Option(-1, "--ik-processes", help="run the headsets' IK in this many worker processes; 0 = all in the server process; -1 (default) = automatic: beyond 4 headsets, one worker process per core"),
 ) -> None:
     """Live AR capture: the headset page, the operator console and the ROS-TCP endpoint, one process (Ctrl-C stops)."""
     import numpy as np
@@ -277,7 +295,7 @@ def serve(
     allow = tuple(a.strip() for item in ros_allow for a in item.split(",") if a.strip())
     config = ServeConfig(
         dataset=dataset, task=task, host=host, port=port, ros_tcp_port=None if ros_tcp_port < 0 else ros_tcp_port,
-        ros_allow=allow, calibration=calibration, operator=operator, scene=scene, ik_processes=max(0, ik_processes),
+        ros_allow=allow, calibration=calibration, operator=operator, scene=scene, ik_processes=None if ik_processes < 0 else ik_processes,
     )
 
     def ready(info) -> None:
@@ -303,6 +321,166 @@ def serve(
 
 # --- robot commands (issue 9: check, replay, sim-fetch) ---
 # (add this section's commands below this line)
+robot_app = typer.Typer(no_args_is_help=True, help="The real Fetch over ROS1: safety check, replay, a MuJoCo stand-in (sim-fetch).")
+app.add_typer(robot_app, name="robot")
+
+
+def _check_options(speed: float, margin: float):
+    from .ros import CheckOptions
+
+    return CheckOptions(speed=speed, margin=margin).validated()
+
+
+def plan_table(plan) -> Table:
+    """One row per joint of a checked plan (the same numbers as ``--json``)."""
+    d = plan.to_dict()
+    verdict = "[green]ok[/]" if plan.ok else "[red]REFUSED[/]"
+    table = Table(title=f"{plan.episode}: {verdict}  {d['episode_duration']:.1f} s recorded -> {d['duration']:.1f} s planned "
+                        f"at speed {plan.options.speed:g}, move to start {d['move_to_start_duration']:.1f} s")
+    for col in ("joint", "turns", "travel", "range (rad)", "limits", "vel", "acc", "start vel"):
+        table.add_column(col, justify="left" if col == "joint" else "right")
+    for j in d["joints"]:
+        lim = "continuous" if j["continuous"] else f"{j['lower_limit']:.2f}…{j['upper_limit']:.2f}"
+        table.add_row(j["joint"].removesuffix("_joint"), f"{j['turns_shifted']:+d}", f"{j['travel']:.2f}", f"{j['min']:.2f}…{j['max']:.2f}", lim,
+                      f"{j['peak_velocity_fraction']:.2f}", f"{j['peak_acceleration_fraction']:.2f}", f"{j['start_peak_velocity_fraction']:.2f}")
+    table.add_section()
+    ev = ", ".join(f"{e['command']} at {e['time']:.2f} s" for e in d["gripper_events"])
+    table.caption = f"vel, acc: peak / MoveIt limit (at most --speed); turns: whole turns shifted to the start. Gripper: {ev}"
+    return table
+
+
+def _write_json(path: Path, payload) -> None:
+    import json
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(payload, indent=2))
+    console.print(f"wrote {path}")
+
+
+@robot_app.command("check")
+def robot_check(
+    source: Path = typer.Argument(..., help="an episode file (.h5) or a dataset folder"),
+    speed: float = typer.Option(0.5, "--speed", help="fraction of the MoveIt velocity/acceleration limits"),
+    start: Optional[str] = typer.Option(None, "--start", help="measured start joints, 7 comma-separated rad (default: the episode's first sample as the robot reports it)"),
+    from_robot: bool = typer.Option(False, "--from-robot", help="read the start from the robot's /joint_states"),
+    master: Optional[str] = typer.Option(None, "--master", help="ROS master URI for --from-robot (default ROS_MASTER_URI)"),
+    margin: float = typer.Option(0.01, "--margin", help="rad a revolute joint must stay away from its limits"),
+    task: Optional[str] = typer.Option(None, "--task", help="only this task's episodes of a dataset"),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="write the same numbers as JSON"),
+) -> None:
+    """Plan the trajectory a replay would send to a real Fetch and refuse what the arm must not do (exit 1, one line per reason)."""
+    from .ros import load_episodes, parse_joints, plan_episode
+
+    opts = _check_options(speed, margin)
+    if start is not None and from_robot:
+        raise typer.BadParameter("give --start or --from-robot, not both.", param_hint="--start")
+    q0 = parse_joints(start) if start is not None else None
+    if from_robot:
+        from .ros.client import FetchClient
+
+        q0 = FetchClient(master, name="ardemo_check").wait_for_joints()
+    episodes = load_episodes(source, task)
+    if not episodes:
+        raise typer.BadParameter(f"no episodes in {source}.", param_hint="SOURCE")
+    plans = [plan_episode(ep, q0, opts) for _, ep in episodes]
+    if len(plans) == 1:
+        console.print(plan_table(plans[0]))
+    else:
+        table = Table(title=f"safety check of {len(plans)} episodes at speed {opts.speed:g}")
+        for col in ("episode", "verdict", "recorded s", "planned s", "max vel / limit", "max acc / limit", "reasons"):
+            table.add_column(col, justify="right" if col.endswith(("s", "limit")) else "left")
+        for p in plans:
+            table.add_row(p.episode, "[green]ok[/]" if p.ok else "[red]REFUSED[/]", f"{p.episode_duration:.1f}", f"{p.duration:.1f}",
+                          f"{p.peak_velocity.max():.2f}", f"{p.peak_acceleration.max():.2f}", str(len(p.reasons)))
+        console.print(table)
+    if json_out is not None:
+        _write_json(json_out, [p.to_dict() for p in plans] if len(plans) > 1 else plans[0].to_dict())
+    refused = [p for p in plans if not p.ok]
+    for p in refused:
+        for r in p.reasons:
+            err_console.print(f"refused: {p.episode}: {r}", markup=False, highlight=False, soft_wrap=True)
+    if refused:
+        raise typer.Exit(1)
+
+
+@robot_app.command("replay")
+def robot_replay(
+    source: Path = typer.Argument(..., help="an episode file (.h5) or a dataset folder (every episode, in turn)"),
+    master: Optional[str] = typer.Option(None, "--master", help="ROS master URI, e.g. http://fetch1:11311 (default ROS_MASTER_URI)"),
+    speed: float = typer.Option(0.5, "--speed", help="fraction of the MoveIt velocity/acceleration limits"),
+    real: bool = typer.Option(False, "--real", help="allow moving a robot that does not declare itself simulated"),
+    gripper_effort: float = typer.Option(0.0, "--gripper-effort", help="gripper max_effort in N (0 = the gripper's maximum)"),
+    margin: float = typer.Option(0.01, "--margin", help="rad a revolute joint must stay away from its limits"),
+    sim_scene: bool = typer.Option(False, "--sim-scene", help="sim-fetch only: place each episode's scene first and report the task's verdict"),
+    task: Optional[str] = typer.Option(None, "--task", help="only this task's episodes of a dataset"),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="write the results as JSON"),
+) -> None:
+    """Replay episodes on a Fetch through its standard controllers (ROS1 actions), after the safety check."""
+    from .ros import load_episodes
+    from .ros.client import FetchClient
+    from .ros.errors import CheckFailed, GoalFailed
+    from .ros.replay import replay_on_robot
+
+    import signal
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # Ctrl-C must stop the arm, also from a background job
+    opts = _check_options(speed, margin)
+    episodes = load_episodes(source, task)
+    if not episodes:
+        raise typer.BadParameter(f"no episodes in {source}.", param_hint="SOURCE")
+    client = FetchClient(master)
+    results, failures = [], []
+    with progress_bar() as bar:
+        for path, ep in episodes:
+            if sim_scene:
+                client.load_scene(str(path.resolve()), ep.id)
+            job = bar.add_task(f"replay {ep.id}", total=1000)
+            try:
+                r = replay_on_robot(client, ep, opts, real=real, gripper_effort=gripper_effort, judge=sim_scene,
+                                    progress=lambda f, job=job: bar.update(job, completed=int(1000 * f)))
+                results.append(r.to_dict())
+            except (CheckFailed, GoalFailed) as exc:
+                if len(episodes) == 1:
+                    raise
+                failures.append(f"{ep.id}: {exc}")
+                results.append({"episode": ep.id, "task": ep.task, "error": str(exc), "success": False if sim_scene else None})
+    table = Table(title=f"replay of {len(episodes)} episodes on {client.master}")
+    for col in ("episode", "arm", "planned s", "final error rad", "gripper", "task success"):
+        table.add_column(col, justify="right" if col.endswith(("s", "rad")) else "left")
+    for r in results:
+        grip = ", ".join(f"{g['command']}:{g['state'].lower()}{' (stalled)' if g.get('stalled') else ''}" for g in r.get("gripper", []))
+        ok = r.get("success")
+        table.add_row(r["episode"], r.get("arm_state", "[red]failed[/]"), f"{r.get('duration', 0):.1f}",
+                      f"{r['final_error']:.4f}" if r.get("final_error") is not None else "", grip,
+                      "" if ok is None else ("[green]yes[/]" if ok else "[red]no[/]"))
+    console.print(table)
+    if sim_scene:
+        n_ok = sum(bool(r.get("success")) for r in results)
+        console.print(f"task success in sim-fetch: {n_ok}/{len(results)}")
+    if json_out is not None:
+        _write_json(json_out, results)
+    for f in failures:
+        err_console.print(f"failed: {f}", markup=False, highlight=False, soft_wrap=True)
+    if failures:
+        raise typer.Exit(1)
+
+
+@robot_app.command("sim-fetch")
+def robot_sim_fetch(
+    task: str = typer.Option("pick_place", "--task", help="scene to simulate when no --scene is given"),
+    scene: Optional[Path] = typer.Option(None, "--scene", help="an episode file whose block / goal / waypoints to place"),
+    time_scale: float = typer.Option(1.0, "--time-scale", help="simulated seconds per wall second (ROS time is the sim's /clock); 0 = as fast as possible"),
+    trace: Optional[Path] = typer.Option(None, "--trace", help="write desired and measured joints per tick (CSV)"),
+    master: Optional[str] = typer.Option(None, "--master", help="ROS master URI (default ROS_MASTER_URI)"),
+) -> None:
+    """A ROS node standing in for a Fetch's arm and gripper controllers, backed by ardemo's MuJoCo Fetch."""
+    from .ros.client import connect_master
+    from .ros.simfetch import SimFetchOptions, run_sim_fetch
+
+    _check_task(task)
+    uri = connect_master(master)
+    console.print(f"sim-fetch on {uri}: {task if scene is None else scene}, time scale {time_scale:g}" + (f", trace {trace}" if trace else ""))
+    run_sim_fetch(SimFetchOptions(task=task, scene=None if scene is None else str(scene), time_scale=time_scale, trace=None if trace is None else str(trace)))
 
 # --- end of section ---
 
@@ -310,17 +488,257 @@ def serve(
 # --- review commands (issue 12: review, view) ---
 # (add this section's commands below this line)
 
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.0f}%"
+
+
+def review_table(rows: list[dict], title: str) -> Table:
+    """Episodes with their verdicts and quality flags (``ardemo review``)."""
+    table = Table(title=title)
+    cols = ("episode", "task", "source", "operator", "duration s", "verdict", "reason", "tracked", "reachable",
+            "IK p95 mm", "vel-limited", "success")
+    for c in cols:
+        table.add_column(c, justify="right" if c in ("duration s", "tracked", "reachable", "IK p95 mm", "vel-limited") else "left")
+    for r in rows:
+        q = r["quality"] or {}
+        ok = q.get("success")
+        table.add_row(
+            r["id"], r["task"], r["source"], r["operator"], f"{r['duration_s']:.1f}", verdict_text(r["verdict"]),
+            r["verdict_reason"], _pct(q.get("tracked_fraction")), _pct(q.get("reachable_fraction")),
+            "-" if q.get("ik_error_p95_m") is None else f"{1000 * q['ik_error_p95_m']:.1f}",
+            _pct(q.get("velocity_limited_fraction")),
+            "-" if ok is None else ("[green]yes[/]" if ok else "[red]no[/]"),
+        )
+    return table
+
+
+def _ids(values: list[str]) -> list[str]:
+    return [i.strip() for v in values for i in v.split(",") if i.strip()]
+
+
+@app.command()
+def review(
+    dataset: Path = typer.Argument(..., help="dataset folder"),
+    accept: list[str] = typer.Option([], "--accept", help="episode id to accept (repeat, or comma-separate)"),
+    reject: list[str] = typer.Option([], "--reject", help="episode id to reject (repeat, or comma-separate); needs --reason"),
+    clear: list[str] = typer.Option([], "--clear", help="episode id whose verdict to clear (back to unreviewed)"),
+    reason: str = typer.Option("", "--reason", help="why the episodes are rejected"),
+    by: str = typer.Option("", "--by", help="who judges (recorded with the verdict; default: $USER)"),
+    assess: bool = typer.Option(False, "--assess", help="compute the quality flags of episodes that have none (and apply the rules of DATASET/review.json)"),
+    task: Optional[str] = typer.Option(None, "--task", help="list only this task's episodes"),
+    operator: Optional[str] = typer.Option(None, "--operator", help="list only this operator's episodes"),
+    source: Optional[str] = typer.Option(None, "--source", help="list only episodes of this source"),
+    verdict: Optional[str] = typer.Option(None, "--verdict", help="list only accepted, rejected or unreviewed episodes"),
+) -> None:
+    """Judge takes: accept or reject them (with a reason); without flags, a table of the episodes
+    with their verdicts and quality flags."""
+    import os
+
+    from .dataset import Dataset
+    from .review import assess_missing, review_rows, set_verdicts
+
+    actions = [(v, _ids(x)) for v, x in (("accepted", accept), ("rejected", reject), (None, clear)) if x]
+    if len(actions) > 1:
+        raise typer.BadParameter("give one of --accept, --reject or --clear per call.", param_hint="--accept/--reject/--clear")
+    if reason and not reject:
+        raise typer.BadParameter("is only used with --reject.", param_hint="--reason")
+    ds = Dataset.open(dataset)
+    if assess:
+        with progress_bar() as bar:
+            job = bar.add_task("quality flags", total=len(ds.ids()))
+            done = assess_missing(ds, progress=lambda k: bar.advance(job, k))
+        auto = [t.episode for t in done if t.auto_rejected]
+        console.print(f"assessed {len(done)} episodes" + (f"; the rules rejected {len(auto)}: {', '.join(auto)}" if auto else ""))
+    if actions:
+        v, ids = actions[0]
+        set_verdicts(ds, ids, v, reason=reason, by=by or os.environ.get("USER", ""))
+        console.print(f"{v or 'cleared'}: {len(ids)} episode{'s' if len(ids) != 1 else ''} in {ds.path}")
+    rows = review_rows(ds, task=task, operator=operator, source=source, verdict=verdict)
+    if actions:
+        changed = set(actions[0][1])
+        rows = [r for r in rows if r["id"] in changed]
+    console.print(review_table(rows, f"{ds.path}  ({len(rows)} episodes)"))
+
+
+@app.command()
+def view(
+    target: Path = typer.Argument(..., help="dataset folder, or an episode file DATASET/episodes/<id>.h5"),
+    out: Optional[Path] = typer.Option(None, "--out", help=".rrd file to save (default: open a viewer where a display is, else save <name>.rrd here)"),
+    task: Optional[str] = typer.Option(None, "--task", help="only this task's episodes (datasets)"),
+    no_robot: bool = typer.Option(False, "--no-robot", help="skip the robot meshes (smaller file)"),
+) -> None:
+    """Look at episodes in Rerun: hand, EE path, key points, gripper, joints, scene and the robot, on each episode's own timeline."""
+    from .viz.rerun_log import quiet_rerun_env, require_rerun, view_episodes, view_target, viewer_available
+
+    if task is not None:
+        _check_task(task)
+    quiet_rerun_env()  # before rerun is imported: no analytics, nothing written to ~/.config/rerun
+    require_rerun()
+    ds, ids = view_target(target, task=task)
+    spawn = out is None and viewer_available()
+    if out is None and not spawn:
+        out = Path.cwd() / f"{ids[0] if target.suffix == '.h5' else ds.path.resolve().name}.rrd"
+    with progress_bar() as bar:
+        job = bar.add_task("log to Rerun", total=len(ids))
+        res = view_episodes((ds.load(i) for i in ids), out, spawn=spawn, recording_name=ds.name, robot=not no_robot,
+                            progress=lambda k: bar.advance(job, k))
+    if res["spawned"]:
+        console.print(f"sent {len(res['episodes'])} episodes to a Rerun viewer")
+    if res["out"]:
+        console.print(f"{len(res['episodes'])} episodes saved to {res['out']} (open it with: rerun {res['out']})")
+
 # --- end of section ---
 
 
 # --- learning commands (issue 10: train, eval) ---
 # (add this section's commands below this line)
+def _train_progress(bar: Progress):
+    """(build_progress, train_progress, on_selected) callbacks driving two bars: replays, epochs."""
+    jobs: dict[str, int] = {}
+
+    def on_selected(n: int) -> None:
+        jobs["replay"] = bar.add_task("replay demonstrations (learning data)", total=n)
+
+    def build(k: int) -> None:
+        bar.advance(jobs["replay"], k)
+
+    def epoch(task: str, done: int, total: int, loss: float) -> None:
+        if task not in jobs:
+            jobs[task] = bar.add_task(f"train {task}", total=total)
+        bar.update(jobs[task], completed=done, description=f"train {task}  loss {loss:.4f}")
+
+    return build, epoch, on_selected
+
+
+@app.command()
+def train(
+    dataset: Optional[Path] = typer.Argument(None, help="dataset folder (raw or processed demonstrations); not needed with --config"),
+    out: Path = typer.Option(..., "--out", help="run folder to write (checkpoints, config.json, train_log.json)"),
+    policy: str = typer.Option("bc", "--policy", help="bc (MLP on the current observation) or bc-chunk (predicts a chunk of future actions)"),
+    epochs: int = typer.Option(100, "--epochs", help="passes over the training samples"),
+    seed: int = typer.Option(0, "--seed", help="seeds weight init and shuffling (same seed, same weights)"),
+    accepted_only: bool = typer.Option(False, "--accepted-only", help="only episodes reviewed as accepted (default: accepted and unreviewed; rejected never)"),
+    task: Optional[str] = typer.Option(None, "--task", help="only this task's episodes (default: one policy per task in the dataset)"),
+    config: Optional[Path] = typer.Option(None, "--config", help="repeat the run a config.json describes (dataset, episodes, settings)"),
+) -> None:
+    """Train behaviour-cloning policies (one per task) on a dataset's demonstrations."""
+    from .learn.policy import POLICIES, PolicyConfig
+    from .learn.train import TrainConfig, train_from_config, train_run
+
+    if config is None and dataset is None:
+        raise typer.BadParameter("give a DATASET folder, or --config of a run to repeat.", param_hint="DATASET")
+    if policy not in POLICIES:
+        raise typer.BadParameter(f"choose {' or '.join(POLICIES)}.", param_hint="--policy")
+    if task is not None:
+        _check_task(task)
+    with progress_bar() as bar:
+        build, epoch, on_selected = _train_progress(bar)
+        if config is not None:
+            report = train_from_config(config, out, progress=epoch, build_progress=build)
+        else:
+            report = train_run(dataset, out, PolicyConfig.for_kind(policy), TrainConfig(epochs=epochs, seed=seed), accepted_only=accepted_only,
+                               task=task, progress=epoch, build_progress=build, on_selected=on_selected)
+    if report.selection_summary:
+        console.print(report.selection_summary)
+    for d in report.drops:
+        console.print(f"dropped {d.id} ({d.task}): {d.reason}", markup=False, highlight=False)
+    table = Table(title=f"trained {policy if config is None else 'as configured'} → {report.run}")
+    for col in ("task", "demos", "samples", "epochs", "loss first → last", "train s"):
+        table.add_column(col, justify="left" if col == "task" else "right")
+    for r in report.tasks:
+        table.add_row(r.task, str(r.episodes), str(r.samples), str(r.epochs), f"{r.first_loss:.4f} → {r.final_loss:.4f}", f"{r.seconds:.1f}")
+    console.print(table)
+    console.print(f"learning data built by replay in {report.build_seconds:.1f} s; run written to {report.run} "
+                  f"({', '.join(p.name for p in report.files)})")
+
+
+@app.command(name="eval")
+def eval_(
+    run: Path = typer.Argument(..., help="run folder written by ardemo train"),
+    task: str = typer.Option(..., "--task", help="reach3, push or pick_place (the run must have been trained on it)"),
+    episodes: int = typer.Option(50, "--episodes", help="closed-loop episodes on fresh random scenes"),
+    seed: int = typer.Option(0, "--seed", help="evaluation seed (scenes; training scenes are always avoided)"),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="write the rows {run, task, episode, success, final_distance, steps} here"),
+    save_rollouts: Optional[Path] = typer.Option(None, "--save-rollouts", help="dataset folder receiving every rollout as an episode (source = policy)"),
+    video: Optional[Path] = typer.Option(None, "--video", help="folder for MP4s of the first rollouts"),
+    videos: int = typer.Option(3, "--videos", help="how many rollouts --video renders"),
+    workers: Optional[int] = typer.Option(None, "--workers", help="worker processes (default: one per core; 1 = in this process)"),
+    ray: Optional[str] = typer.Option(None, "--ray", help="fan out on Ray: local, or a cluster address host:port"),
+) -> None:
+    """Evaluate a trained policy in closed loop in the gymnasium env of its task."""
+    import json
+
+    import numpy as np
+
+    from .learn.evaluate import evaluate, success_rate
+
+    _check_task(task)
+    if episodes <= 0:
+        raise typer.BadParameter("must be a positive number of episodes.", param_hint="--episodes")
+    with fanout(workers, ray, episodes) as ex, progress_bar() as bar:
+        job = bar.add_task(f"eval {task} ({ex.describe()})", total=episodes)
+        rows = evaluate(run, task, episodes=episodes, seed=seed, save_rollouts=save_rollouts, video_dir=video, videos=videos,
+                        progress=lambda k: bar.advance(job, k), executor=ex)
+    table = Table(title=f"closed-loop evaluation of {run} on {episodes} fresh {task} scenes")
+    for col in ("task", "episodes", "success", "mean final distance mm", "mean steps"):
+        table.add_column(col, justify="left" if col == "task" else "right")
+    table.add_row(task, str(len(rows)), f"{success_rate(rows):.0%} ({sum(r.success for r in rows)})",
+                  f"{1000 * np.mean([r.final_distance for r in rows]):.1f}", f"{np.mean([r.steps for r in rows]):.0f}")
+    console.print(table)
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        keys = ("run", "task", "episode", "success", "final_distance", "steps")
+        json_out.write_text(json.dumps([{k: r.to_dict()[k] for k in keys} for r in rows], indent=1) + "\n")
+        console.print(f"rows written to {json_out}")
+    if save_rollouts is not None:
+        console.print(f"rollouts written to {save_rollouts} (source = policy)")
+    if video is not None:
+        console.print(f"videos written to {video}")
+
 
 # --- end of section ---
 
 
 # --- export commands (issue 10: export) ---
 # (add this section's commands below this line)
+
+
+@app.command()
+def export(
+    dataset: Path = typer.Argument(..., help="dataset folder (raw or processed episodes)"),
+    fmt: str = typer.Option(..., "--format", help="robomimic (HDF5 file), lerobot (v3.0 folder), rosbag or mcap (folder, one ROS1 file per episode)"),
+    out: Path = typer.Option(..., "--out", help="file (robomimic) or folder (the others) to create; never replaced"),
+    accepted_only: bool = typer.Option(False, "--accepted-only", help="only episodes reviewed as accepted (default: accepted and unreviewed; rejected never)"),
+    task: Optional[str] = typer.Option(None, "--task", help="only this task's episodes (robomimic and lerobot hold one task)"),
+    fps: Optional[int] = typer.Option(None, "--fps", help="lerobot: frames per second (default 25, the policies' control rate)"),
+) -> None:
+    """Export episodes for robomimic, LeRobot or ROS (bag / MCAP); see docs/export.md."""
+    from .dataset import Dataset
+    from .export import FORMATS, export_dataset
+
+    if fmt not in FORMATS:
+        raise typer.BadParameter(f"choose one of {', '.join(FORMATS)}.", param_hint="--format")
+    if task is not None:
+        _check_task(task)
+    ds = Dataset.open(dataset)
+    with progress_bar() as bar:
+        job = bar.add_task(f"export ({fmt})", total=None)
+        result = export_dataset(
+            ds, fmt, out, accepted_only=accepted_only, task=task, fps=fps,
+            progress=lambda done, total: bar.update(job, completed=done, total=total),
+        )
+    if result.skipped:
+        console.print(result.skipped)
+    for eid, reason in result.dropped.items():
+        console.print(f"[yellow]dropped[/] {eid}: {reason}")
+    unit = "messages" if fmt in ("rosbag", "mcap") else "steps"
+    table = Table(title=f"{fmt} export of {ds.path}")
+    for col in ("episodes", "dropped", unit, "files"):
+        table.add_column(col, justify="right")
+    table.add_row(str(len(result.episodes)), str(len(result.dropped)), str(sum(result.samples)), str(len(result.files)))
+    console.print(table)
+    console.print(f"export written to {result.path}")
 
 # --- end of section ---
 

@@ -261,10 +261,11 @@ class Catalog:
 
     def rows(
         self, task: str | None = None, complete: bool | None = None, recording: bool | None = False, limit: int | None = None,
+        verdict: str | None = None,
     ) -> list[CatalogRow]:
         """Rows ordered by created then id; by default only finished (not recording) episodes;
-        ``limit``: at most that many (the first ones)."""
-        where, params = self._where(task=task, complete=complete, recording=recording)
+        ``verdict`` as in :meth:`ids`; ``limit``: at most that many (the first ones)."""
+        where, params = self._where(task=task, complete=complete, recording=recording, verdict=verdict)
         tail = "" if limit is None else f" LIMIT {max(0, int(limit))}"
         return [_row(r) for r in self._read(f"SELECT {_COLS} FROM episodes{where} ORDER BY created, id{tail}", params)]
 

@@ -266,6 +266,20 @@ class Dataset:
         self._catalog.put(meta, n, duration, st.st_size, st.st_mtime_ns)
         return meta
 
+    def drop_empty(self, episode_id: str) -> bool:
+        """Remove a finished episode that holds **no samples** (an empty take: nothing was
+        recorded), file and catalog row; returns whether it was removed. An episode with samples is
+        never touched (recorded data is never deleted): False."""
+        self._check_usable()
+        fp = self.episode_path(episode_id) if is_safe_id(str(episode_id)) else None
+        if fp is None or not fp.exists():
+            return False
+        if len(read_episode(fp)) != 0:
+            return False
+        fp.unlink()
+        self._catalog.delete(episode_id)
+        return True
+
     # ------------------------------------------------------------------ reading
 
     def load(self, episode_id: str) -> Episode:
@@ -307,11 +321,15 @@ class Dataset:
                 ids.append(eid)
         return Selection(ids, rejected, unreviewed, incomplete)
 
-    def catalog(self, task: str | None = None, *, recording: bool | None = False, limit: int | None = None) -> list[CatalogRow]:
+    def catalog(
+        self, task: str | None = None, *, recording: bool | None = False, limit: int | None = None, verdict: str | None = None,
+    ) -> list[CatalogRow]:
         """Catalog rows ordered by created then id; ``recording=None`` includes live episodes;
-        ``limit``: only the first that many."""
+        ``verdict``: "accepted", "rejected", "unreviewed" or None (any); ``limit``: the first that many."""
         self._check_usable()
-        return self._catalog.rows(task=task, recording=recording, limit=limit)
+        if verdict is not None and verdict not in (*VERDICTS, UNREVIEWED):
+            raise DatasetError(f"verdict must be one of {', '.join((*VERDICTS, UNREVIEWED))}, not {verdict!r}")
+        return self._catalog.rows(task=task, recording=recording, limit=limit, verdict=verdict)
 
     def summary(self) -> list[dict[str, Any]]:
         """Per (task, source): episode counts by completeness and verdict, and the generation

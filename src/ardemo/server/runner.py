@@ -23,7 +23,7 @@ import uvicorn
 from ..errors import ArdemoError
 from .app import create_app, missing_vendor_packages
 from .config import ServeConfig
-from .hub import ServerState
+from .host import SessionHost
 from .tls import Certificate, ensure_certificate, local_addresses
 
 log = logging.getLogger("ardemo.server")
@@ -46,6 +46,13 @@ class ServerInfo:
     certificate: Certificate | None
     ros_port: int | None
     warnings: tuple[str, ...] = ()
+    other_hosts: tuple[str, ...] = ()
+    """Further LAN addresses of this machine the server answers on (bound to all interfaces)."""
+
+    def url_for(self, host: str, path: str = "/headset") -> str:
+        """``path`` (with the token) at another address of this server."""
+        h = f"[{host}]" if ":" in host else host
+        return f"{self.scheme}://{h}:{self.port}{path}{self._q()}"
 
     def _q(self) -> str:
         return f"?token={self.token}" if self.token else ""
@@ -95,6 +102,10 @@ def qr_text(data: str) -> str:
 def describe(info: ServerInfo) -> list[str]:
     """The lines ``ardemo serve`` prints when it is up: URLs, pairing, certificate, warnings."""
     lines = [f"headset page : {info.headset_url}", f"console      : {info.console_url}", f"websocket    : {info.ws_url}"]
+    if info.host in ("0.0.0.0", "::", ""):
+        lines.append(f"open on the headset: {info.headset_url} (this machine's LAN address; the QR code above is this URL)")
+        for h in info.other_hosts:
+            lines.append(f"also reachable : {info.url_for(h)}")
     if info.ros_port is not None:
         lines.append(f"ROS-TCP      : {info.url_host}:{info.ros_port} (Unity ROS-TCP-Connector)")
     if info.token:
@@ -111,6 +122,22 @@ def describe(info: ServerInfo) -> list[str]:
         lines.append("loopback only: a Quest can reach it over USB with `adb reverse tcp:%d tcp:%d`; use --host for the lab network." % (info.port, info.port))
     lines.extend(f"warning: {w}" for w in info.warnings)
     return lines
+
+
+class _QuietInvalidUtf8(logging.Filter):
+    """uvicorn logs a client's invalid UTF-8 text frame (it closes 1007, see docs/protocol.md)
+    with a traceback; a client's mistake is one line, not a server error."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if str(record.msg).startswith("Invalid UTF-8"):
+            record.exc_info = None
+            record.exc_text = None
+            record.levelno, record.levelname = logging.INFO, "INFO"
+            return logging.getLogger("uvicorn.error").isEnabledFor(logging.INFO)
+        return True
+
+
+_UTF8_FILTER = _QuietInvalidUtf8()
 
 
 def _bind(host: str, port: int) -> socket.socket:
@@ -139,7 +166,7 @@ class LiveServer:
 
     def __init__(self, config: ServeConfig) -> None:
         self.config = config
-        self.state = ServerState(config)
+        self.state = SessionHost(config)
         self.app = create_app(self.state)
         self.certificate: Certificate | None = None
         try:
@@ -163,30 +190,26 @@ class LiveServer:
     def _make_ros(self):
         if self.config.ros_tcp_port is None:
             return None
-        from .rostcp import RosTcpServer, capture_session_factory
+        from .rostcp import RosTcpServer
 
-        factory = capture_session_factory(
-            self.config.task,
-            dataset=self.state.dataset,
-            operator=self.config.operator,
-            calibration=self.state.calibration,
-            scene=self.state.scene or None,
-        )
         return RosTcpServer(
             host=self.config.ros_host or self.config.host,
             port=self.config.ros_tcp_port,
-            session_factory=factory,
-            allow=["localhost", *self.config.ros_allow],  # loopback always; --ros-allow adds addresses beyond it
-            ik_in_thread=not self.state.inline,  # same policy as the headsets' frames
+            session_host=self.state,
+            allow=list(self.config.ros_allow) or None,  # exactly these addresses; none given = loopback only
         )
 
     def _info(self) -> ServerInfo:
         c = self.config
         url_host = c.host
+        others: tuple[str, ...] = ()
+        warnings: list[str] = []
         if c.host in ("0.0.0.0", "::", ""):
             addrs = local_addresses()
             url_host = addrs[0] if addrs else "127.0.0.1"
-        warnings: list[str] = []
+            others = tuple(addrs[1:])
+            if not addrs:
+                warnings.append("no LAN address of this machine was found: headsets on the network cannot reach it; check its network connection.")
         missing = missing_vendor_packages()
         if missing:
             warnings.append(f"the web vendor modules ({', '.join(missing)}) are not installed: run scripts/install_browser.sh.")
@@ -205,6 +228,7 @@ class LiveServer:
             certificate=self.certificate,
             ros_port=None if self.ros is None else self.ros.port,
             warnings=tuple(warnings),
+            other_hosts=others,
         )
 
     async def _main(self, on_ready: Callable[[ServerInfo], None] | None, install_signals: bool) -> None:
@@ -223,6 +247,7 @@ class LiveServer:
             **kwargs,
         )
         server = uvicorn.Server(ucfg)
+        logging.getLogger("uvicorn.error").addFilter(_UTF8_FILTER)  # after Config set up uvicorn's logging
         # Signals are ours, not uvicorn's: uvicorn re-raises a captured signal after its shutdown,
         # which for SIGTERM would kill the process before the ROS-TCP takes are finalized.
         server.capture_signals = contextlib.nullcontext  # type: ignore[method-assign]
@@ -238,18 +263,12 @@ class LiveServer:
                 loop.add_signal_handler(sig, on_signal)
         self._uvicorn = server
         self.ros = self._make_ros()
-        self.state.ros_server = self.ros
-        workers = None
         try:
-            if c.ik_processes > 0:
-                from .workers import SessionWorkers
-
-                workers = SessionWorkers(c.ik_processes, c.dataset)
-                workers.on_death = self._worker_died
-                await workers.start()
-                self.state.workers = workers
+            if c.ik_processes is not None and c.ik_processes > 0:
+                await self.state.start_workers(c.ik_processes)
             if self.ros is not None:
                 await self.ros.start()
+                self.state.ros_port = self.ros.port
             self.info = self._info()
             serve_task = asyncio.create_task(server.serve(sockets=[self.sock]))
             while not server.started and not serve_task.done():
@@ -265,34 +284,12 @@ class LiveServer:
             if self.ros is not None:
                 await self.ros.stop()
             saved = await self.state.close_all()
-            if workers is not None:
-                await workers.close()
+            await self.state.stop_workers()
             self.summary.closed_open_takes.extend(saved)
             self.summary.takes[:] = list(dict.fromkeys(self.state.takes))
             self.state.shutdown_executor()
             self.state.dataset.close()
             self._ready.set()
-
-    def _worker_died(self, lost: set[str], proc) -> None:
-        """A worker process died: close its headsets' connections and recover their takes."""
-        if self.state.closed:
-            return
-        log.error("a capture worker died; %d session(s) lost", len(lost))
-        for sid in lost:
-            client = self.state.headsets.get(sid)
-            if client is not None:
-                asyncio.get_running_loop().create_task(client.conn.close(1011, "capture worker died"))
-
-        async def recover() -> None:
-            # Its journals are unlocked only once the process is gone: then turn them into episodes.
-            await asyncio.get_running_loop().run_in_executor(None, proc.join, 10.0)
-            try:
-                await self.state.run(self.state.dataset.recover)
-                self.state.episodes_version += 1
-            except ArdemoError as exc:
-                log.error("recovering the lost takes: %s", exc)
-
-        self._tasks.add(asyncio.get_running_loop().create_task(recover()))
 
     def serve_forever(self, on_ready: Callable[[ServerInfo], None] | None = None) -> ServeSummary:
         """Serve until Ctrl-C or SIGTERM; then finalize open takes and return the summary."""
