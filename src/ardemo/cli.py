@@ -38,15 +38,17 @@ def _check_task(task: str) -> str:
     return task
 
 
-def catalog_table(ds, title: str | None = None, verdict: str | None = None) -> Table:
+def catalog_table(ds, title: str | None = None, verdict: str | None = None, limit: int | None = None) -> Table:
     """A rich table of a dataset's catalog (one row per episode; only those with ``verdict``
-    "accepted", "rejected" or "unreviewed" when given)."""
-    table = Table(title=title or f"{ds.path}  ({len(ds)} episodes)")
+    "accepted", "rejected" or "unreviewed" when given; the first ``limit`` ones)."""
+    total = len(ds)
+    table = Table(title=title or f"{ds.path}  ({total} episodes)")
+    rows = ds.catalog(verdict=verdict, limit=limit)
+    if limit is not None and len(rows) == limit:
+        table.caption = f"the first {limit} {'' if verdict is None else verdict + ' '}episodes of {total} (--limit 0 shows all)"
     for col in ("episode", "task", "source", "operator", "samples", "duration s", "complete", "parent", "verdict"):
         table.add_column(col, justify="right" if col in ("samples", "duration s") else "left")
-    for row in ds.catalog():
-        if verdict is not None and (row.verdict or "unreviewed") != verdict:
-            continue
+    for row in rows:
         table.add_row(row.id, row.task, row.source, row.operator, str(row.n_samples), f"{row.duration_s:.2f}", "yes" if row.complete else "[red]no[/]", row.parent or "", verdict_text(row.verdict))
     return table
 
@@ -93,14 +95,17 @@ def synth(
 def info(
     dataset: Path = typer.Argument(..., help="dataset folder"),
     verdict: Optional[str] = typer.Option(None, "--verdict", help="only episodes that are accepted, rejected or unreviewed"),
+    limit: int = typer.Option(50, "--limit", help="episodes listed one per row (0 = all); the summary always covers all"),
+    check: bool = typer.Option(False, "--check", help="check every episode file, even in a large folder unchanged since its last check"),
 ) -> None:
-    """Print a dataset's catalog as a table; exit 1 if some episode file is damaged."""
+    """Print a dataset's catalog as a table and a summary (human vs generated, verdicts, validation); exit 1 if some episode file is damaged."""
     from .dataset import Dataset
 
     if verdict is not None and verdict not in ("accepted", "rejected", "unreviewed"):
         raise typer.BadParameter("choose accepted, rejected or unreviewed.", param_hint="--verdict")
-    ds = Dataset.open(dataset)
-    console.print(catalog_table(ds, verdict=verdict))
+    ds = Dataset.open(dataset, full_check=check)
+    console.print(catalog_table(ds, verdict=verdict, limit=limit or None))
+    console.print(summary_table(ds))
     for problem in ds.problems:
         err_console.print(f"error: {problem}", markup=False, highlight=False)
     if ds.problems:
@@ -588,6 +593,109 @@ def view(
 
 # --- learning commands (issue 10: train, eval) ---
 # (add this section's commands below this line)
+def _train_progress(bar: Progress):
+    """(build_progress, train_progress, on_selected) callbacks driving two bars: replays, epochs."""
+    jobs: dict[str, int] = {}
+
+    def on_selected(n: int) -> None:
+        jobs["replay"] = bar.add_task("replay demonstrations (learning data)", total=n)
+
+    def build(k: int) -> None:
+        bar.advance(jobs["replay"], k)
+
+    def epoch(task: str, done: int, total: int, loss: float) -> None:
+        if task not in jobs:
+            jobs[task] = bar.add_task(f"train {task}", total=total)
+        bar.update(jobs[task], completed=done, description=f"train {task}  loss {loss:.4f}")
+
+    return build, epoch, on_selected
+
+
+@app.command()
+def train(
+    dataset: Optional[Path] = typer.Argument(None, help="dataset folder (raw or processed demonstrations); not needed with --config"),
+    out: Path = typer.Option(..., "--out", help="run folder to write (checkpoints, config.json, train_log.json)"),
+    policy: str = typer.Option("bc", "--policy", help="bc (MLP on the current observation) or bc-chunk (predicts a chunk of future actions)"),
+    epochs: int = typer.Option(100, "--epochs", help="passes over the training samples"),
+    seed: int = typer.Option(0, "--seed", help="seeds weight init and shuffling (same seed, same weights)"),
+    accepted_only: bool = typer.Option(False, "--accepted-only", help="only episodes reviewed as accepted (default: accepted and unreviewed; rejected never)"),
+    task: Optional[str] = typer.Option(None, "--task", help="only this task's episodes (default: one policy per task in the dataset)"),
+    config: Optional[Path] = typer.Option(None, "--config", help="repeat the run a config.json describes (dataset, episodes, settings)"),
+) -> None:
+    """Train behaviour-cloning policies (one per task) on a dataset's demonstrations."""
+    from .learn.policy import POLICIES, PolicyConfig
+    from .learn.train import TrainConfig, train_from_config, train_run
+
+    if config is None and dataset is None:
+        raise typer.BadParameter("give a DATASET folder, or --config of a run to repeat.", param_hint="DATASET")
+    if policy not in POLICIES:
+        raise typer.BadParameter(f"choose {' or '.join(POLICIES)}.", param_hint="--policy")
+    if task is not None:
+        _check_task(task)
+    with progress_bar() as bar:
+        build, epoch, on_selected = _train_progress(bar)
+        if config is not None:
+            report = train_from_config(config, out, progress=epoch, build_progress=build)
+        else:
+            report = train_run(dataset, out, PolicyConfig.for_kind(policy), TrainConfig(epochs=epochs, seed=seed), accepted_only=accepted_only,
+                               task=task, progress=epoch, build_progress=build, on_selected=on_selected)
+    if report.selection_summary:
+        console.print(report.selection_summary)
+    for d in report.drops:
+        console.print(f"dropped {d.id} ({d.task}): {d.reason}", markup=False, highlight=False)
+    table = Table(title=f"trained {policy if config is None else 'as configured'} → {report.run}")
+    for col in ("task", "demos", "samples", "epochs", "loss first → last", "train s"):
+        table.add_column(col, justify="left" if col == "task" else "right")
+    for r in report.tasks:
+        table.add_row(r.task, str(r.episodes), str(r.samples), str(r.epochs), f"{r.first_loss:.4f} → {r.final_loss:.4f}", f"{r.seconds:.1f}")
+    console.print(table)
+    console.print(f"learning data built by replay in {report.build_seconds:.1f} s; run written to {report.run} "
+                  f"({', '.join(p.name for p in report.files)})")
+
+
+@app.command(name="eval")
+def eval_(
+    run: Path = typer.Argument(..., help="run folder written by ardemo train"),
+    task: str = typer.Option(..., "--task", help="reach3, push or pick_place (the run must have been trained on it)"),
+    episodes: int = typer.Option(50, "--episodes", help="closed-loop episodes on fresh random scenes"),
+    seed: int = typer.Option(0, "--seed", help="evaluation seed (scenes; training scenes are always avoided)"),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="write the rows {run, task, episode, success, final_distance, steps} here"),
+    save_rollouts: Optional[Path] = typer.Option(None, "--save-rollouts", help="dataset folder receiving every rollout as an episode (source = policy)"),
+    video: Optional[Path] = typer.Option(None, "--video", help="folder for MP4s of the first rollouts"),
+    videos: int = typer.Option(3, "--videos", help="how many rollouts --video renders"),
+    workers: Optional[int] = typer.Option(None, "--workers", help="worker processes (default: one per core; 1 = in this process)"),
+    ray: Optional[str] = typer.Option(None, "--ray", help="fan out on Ray: local, or a cluster address host:port"),
+) -> None:
+    """Evaluate a trained policy in closed loop in the gymnasium env of its task."""
+    import json
+
+    import numpy as np
+
+    from .learn.evaluate import evaluate, success_rate
+
+    _check_task(task)
+    if episodes <= 0:
+        raise typer.BadParameter("must be a positive number of episodes.", param_hint="--episodes")
+    with fanout(workers, ray, episodes) as ex, progress_bar() as bar:
+        job = bar.add_task(f"eval {task} ({ex.describe()})", total=episodes)
+        rows = evaluate(run, task, episodes=episodes, seed=seed, save_rollouts=save_rollouts, video_dir=video, videos=videos,
+                        progress=lambda k: bar.advance(job, k), executor=ex)
+    table = Table(title=f"closed-loop evaluation of {run} on {episodes} fresh {task} scenes")
+    for col in ("task", "episodes", "success", "mean final distance mm", "mean steps"):
+        table.add_column(col, justify="left" if col == "task" else "right")
+    table.add_row(task, str(len(rows)), f"{success_rate(rows):.0%} ({sum(r.success for r in rows)})",
+                  f"{1000 * np.mean([r.final_distance for r in rows]):.1f}", f"{np.mean([r.steps for r in rows]):.0f}")
+    console.print(table)
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        keys = ("run", "task", "episode", "success", "final_distance", "steps")
+        json_out.write_text(json.dumps([{k: r.to_dict()[k] for k in keys} for r in rows], indent=1) + "\n")
+        console.print(f"rows written to {json_out}")
+    if save_rollouts is not None:
+        console.print(f"rollouts written to {save_rollouts} (source = policy)")
+    if video is not None:
+        console.print(f"videos written to {video}")
+
 
 # --- end of section ---
 
@@ -645,8 +753,11 @@ RAY_HELP = "fan out on Ray: 'local' starts one on this machine (loopback), or th
 @contextmanager
 def fanout(workers: Optional[int], ray: Optional[str], n_items: int):
     """The executor of ``--workers``/``--ray`` for a job of ``n_items`` (a job of one item runs
-    in this process unless asked otherwise); its errors become one sentence and exit 1."""
+    in this process unless asked otherwise); its errors become one sentence and exit 1. SIGTERM
+    cancels the job like Ctrl-C (the workers are stopped; what finished is kept)."""
     from .run import RunError, make_executor
+
+    import signal
 
     if ray is None and workers is None and n_items <= 1:
         workers = 1
@@ -655,10 +766,33 @@ def fanout(workers: Optional[int], ray: Optional[str], n_items: int):
     except RunError as e:
         err_console.print(f"error: {e}", markup=False, highlight=False)
         raise typer.Exit(1)
+
+    def on_term(signum, frame):  # a scheduler's SIGTERM stops the job as Ctrl-C does
+        raise KeyboardInterrupt
+
+    before = signal.signal(signal.SIGTERM, on_term)
     try:
         yield ex
     finally:
         ex.close()
+        signal.signal(signal.SIGTERM, before)
+
+
+def summary_table(ds) -> Table:
+    """Per task and source: episodes, verdicts and, for generated ones, the validation rates."""
+    table = Table(title="summary (human vs generated)")
+    table.caption = "valid: generated ones passing ardemo's judge, the gymnasium judge, DTW, and all three"
+    cols = ("task", "source", "n", "done", "acc", "rej", "unrev", "ardemo", "gym", "DTW", "valid")
+    for c in cols:
+        table.add_column(c, justify="left" if c in ("task", "source") else "right")
+    for r in ds.summary():
+        v = r["validated"]
+        rate = (lambda k: f"{r[k] / v:.0%}" if v else "-")
+        table.add_row(
+            r["task"], r["source"], str(r["episodes"]), str(r["complete"]), str(r["accepted"]), str(r["rejected"]), str(r["unreviewed"]),
+            rate("ardemo_ok"), rate("gymnasium_ok"), rate("dtw_ok"), rate("valid"),
+        )
+    return table
 
 
 def print_failures(what: str, failures: list[tuple[str, str]], limit: int = 10) -> None:
@@ -680,6 +814,7 @@ def generate(
     noise: float = typer.Option(0.0, "--noise", help="extra smooth noise on free-space segments, m"),
     max_dtw: float = typer.Option(0.02, "--max-dtw", help="largest DTW RMS distance (m) to the aligned source path of a valid demonstration"),
     accepted_only: bool = typer.Option(False, "--accepted-only", help="use only accepted source episodes (default: accepted and unreviewed)"),
+    figure: Optional[Path] = typer.Option(None, "--figure", help="PNG of the sources with (up to 12 per task of) their generated paths"),
     workers: Optional[int] = typer.Option(None, "--workers", help=WORKERS_HELP),
     ray: Optional[str] = typer.Option(None, "--ray", help=RAY_HELP),
 ) -> None:
@@ -716,6 +851,10 @@ def generate(
         )
     console.print(table)
     console.print(f"episodes written to {dst.path} (rejected ones carry verdict 'rejected' and the reason)")
+    if figure is not None:
+        from .viz import plot_generated
+
+        console.print(f"figure written to {plot_generated(src, dst, figure)}")
 
 # --- end of section ---
 
