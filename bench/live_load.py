@@ -132,7 +132,7 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
     server_ms: list[float] = []
     errors = 0
     skipped = 0
-    async with websockets.connect(url, max_size=None, ping_interval=None) as ws:
+    async with websockets.connect(url, max_size=None, ping_interval=None, open_timeout=120) as ws:
         await ws.send(json.dumps({"type": "hello", "protocol": 1, "client": "headset", "device": f"bench-{idx}"}))
         welcome = json.loads(await ws.recv())
         assert welcome["type"] == "welcome", welcome
@@ -311,6 +311,8 @@ def main() -> None:
     for n in counts:
         for name, src in trees:  # interleaved, so both see the same machine load
             results[name].append(one_run(n, args.seconds, not args.no_record, args.workers, args.switch_interval, args.processes, src, args.max_in_flight))
+            r = results[name][-1]
+            console.print(f"[dim]{name}: N={n} skipped {r['skipped']} p99 {r['p99']:.1f} ms CPU {r['cpu_ms_per_frame']:.2f} ms/frame stall {r['cpu_stall']:.0f} %[/dim]")
     for name, _ in trees:
         table = Table(title=f"{name}: 60 Hz hand frames on loopback, {args.seconds:g} s per run, record={'no' if args.no_record else 'yes'}, {os.cpu_count()} CPUs")
         for col in (*cols, "holds"):
