@@ -37,6 +37,7 @@ from ..robot.urdf import GRIP_LINK
 from . import protocol as P
 from .config import ServeConfig
 from .errors import CalibrationRejected, NoSuchClient, RecordError
+from .review_api import take_finished
 from .sessions import LocalSession, SessionFactory, SessionSpec, trim_memory
 
 log = logging.getLogger("ardemo.server")
@@ -331,6 +332,7 @@ class SessionHost:
 
     def _saved(self, client: Any, eid: str | None) -> None:
         if eid:
+            take_finished(self, eid)  # quality flags + pre-reject rules, on the pool (review_api)
             client.last_episode = eid
             client.takes.append(eid)
             self.takes.append(eid)
