@@ -23,7 +23,7 @@ import pytest
 import websockets
 
 from ardemo.dataset import Dataset
-from ardemo.hands.calibration import Calibration, default_headset_calibration
+from ardemo.hands.calibration import default_headset_calibration
 from ardemo.server.config import ServeConfig
 from ardemo.server.errors import CaptureFailed
 from ardemo.server.runner import LiveServer
@@ -140,41 +140,34 @@ def test_implausible_calibration_is_refused_and_the_headset_goes_on(server):
     asyncio.run(main())
 
 
-def _bad_spec():
-    from ardemo.server.sessions import SessionSpec
-
-    T = np.array(default_headset_calibration().T_base_headset)
-    T[0, 3] = 1e10  # rigid but absurd: the IK's QP finds no solution (mink NoSolutionFound)
-    return SessionSpec(task="reach3", source="webxr", calibration=Calibration.from_matrix(T))
-
-
-def test_a_solver_failure_is_a_typed_error_in_process_and_across_the_worker_boundary(tmp_path):
+def test_a_capture_failure_is_a_typed_error_in_process_and_across_the_worker_boundary(tmp_path):
+    """A failure inside the capture pipeline that is not an ardemo error (a bug, a third-party
+    solver raising) becomes CaptureFailed; an ardemo error keeps its own class, also when it is
+    raised in a worker process and arrives pickled over the pipe."""
     from ardemo.server import protocol as P
-    from ardemo.server.sessions import LocalSession, SessionFactory
+    from ardemo.server.sessions import SessionSpec, guarded
     from ardemo.server.workers import worker_main
 
+    with pytest.raises(CaptureFailed, match="ZeroDivisionError"):
+        guarded(lambda: 1 / 0)
     frame0 = P.parse_frame(frame_msg(0, 0.0)).frame
-    factory = SessionFactory(None)
-
-    async def local():
-        s = await LocalSession.open(factory, _bad_spec(), None)
-        with pytest.raises(CaptureFailed, match="NoSolutionFound"):
-            await s.step(frame0)
-        await s.close()
-
-    asyncio.run(local())
-    # the worker loop, over a real pipe: the error arrives pickled, as the same class
+    spec = SessionSpec(task="reach3", source="webxr", calibration=default_headset_calibration())
     parent, child = mp.Pipe(duplex=True)
     th = threading.Thread(target=worker_main, args=(child, str(tmp_path / "ds")), daemon=True)
     th.start()
     assert parent.recv()[0] == -1  # READY
-    parent.send((1, "s", "create", (_bad_spec(),)))
+    parent.send((1, "s", "create", (spec,)))
     assert parent.recv()[1] is True
     parent.send((2, "s", "step", (frame0,)))
+    assert parent.recv()[1] is True
+    parent.send((3, "s", "set_calibration", ("not a calibration",)))  # the retargeter raises AttributeError
     req, ok, exc = parent.recv()
-    assert (req, ok) == (2, False) and type(exc) is CaptureFailed and "NoSolutionFound" in str(exc)
-    parent.send((3, "s", "start", ()))
-    parent.send((4, "s", "start", ()))  # a second start: the session's own ArdemoError, typed
+    assert (req, ok) == (3, False) and type(exc) is CaptureFailed and "AttributeError" in str(exc)
+    parent.send((4, "s", "step_ee", (0.1, [np.nan, 0, 0], [1, 0, 0, 0], None, True)))
+    req, ok, exc = parent.recv()
+    assert not ok and type(exc).__name__ == "ArdemoError" and "NaN" in str(exc)  # the session's own error, typed
+    parent.send((5, "s", "start", ()))
+    parent.send((6, "s", "start", ()))  # a second start: the session's own ArdemoError, typed
     assert parent.recv()[1] is True
     req, ok, exc = parent.recv()
     assert not ok and type(exc).__name__ == "ArdemoError" and "already recording" in str(exc)

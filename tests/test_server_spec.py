@@ -39,7 +39,7 @@ def server(tmp_path_factory):
 
 
 def test_every_doc_example_is_json_and_matches_what_the_server_does(server):
-    examples = doc_examples()
+    examples = [e for e in doc_examples() if "type" in e]  # the others (e.g. review rows) are checked as JSON only
     kinds = {e["type"] for e in examples}
     assert {"hello", "frame", "record", "welcome", "feedback", "record_state", "error"} <= kinds, kinds
     by_type = {}

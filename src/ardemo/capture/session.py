@@ -138,8 +138,9 @@ class CaptureSession:
         with self._lock:
             if self.recording:
                 raise ArdemoError("cannot change the calibration while a take is recording; stop it first.")
+            retargeter = Retargeter(self.retarget_config, calibration)  # first: a bad one changes nothing
             self.calibration = calibration
-            self.retargeter = Retargeter(self.retarget_config, calibration)
+            self.retargeter = retargeter
 
     @property
     def recording(self) -> bool:

@@ -17,6 +17,7 @@ from an exact allow-list of addresses (default: loopback); see :func:`~.allow.ex
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import inspect
 import logging
@@ -178,6 +179,7 @@ class RosTcpServer:
         self._server: asyncio.base_events.Server | None = None
         self._conns: dict[int, _Connection] = {}
         self._tasks: set[asyncio.Task] = set()
+        self._finalizing: set[asyncio.Future] = set()
         self._next_id = 1
         self._stopped: asyncio.Event | None = None
 
@@ -239,6 +241,8 @@ class RosTcpServer:
             t.cancel()
         if self._tasks:
             await asyncio.gather(*self._tasks, return_exceptions=True)
+        if self._finalizing:  # takes of the connections just closed
+            await asyncio.gather(*self._finalizing, return_exceptions=True)
         if srv is not None:
             try:
                 await asyncio.wait_for(srv.wait_closed(), 5.0)
@@ -271,6 +275,14 @@ class RosTcpServer:
             asyncio.run(self.serve_forever())
         except KeyboardInterrupt:
             pass
+
+    async def _end(self, info: RosTcpClient) -> None:
+        try:
+            await self.backend.end(info)
+        except ArdemoError as exc:
+            log.warning("ROS-TCP: closing the session of client %d: %s", info.id, exc)
+        finally:
+            self.backend.unregister(info)
 
     # -- connections -----------------------------------------------------------------------------
     async def _accept(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
@@ -320,17 +332,19 @@ class RosTcpServer:
             reason = f"internal error ({type(exc).__name__}: {exc})"
             await conn.close_with_error(f"ardemo endpoint {reason}; closing the connection.")
         finally:
-            self._conns.pop(info.id, None)
-            self.backend.unregister(info)
             tasks = [t for t in (conn.reader_task, conn.worker) if t is not None]
             for t in tasks:
                 t.cancel()
             if tasks:  # also retrieves the exception of a task that ended with one
                 await asyncio.gather(*tasks, return_exceptions=True)
-            try:
-                await self.backend.end(info)  # an open take is finalized complete=False: nothing lost
-            except ArdemoError as exc:
-                log.warning("ROS-TCP: closing the session of client %d: %s", info.id, exc)
+            # An open take is finalized complete=False: nothing lost. Shielded: a server stop that
+            # cancels this connection waits for it (stop() awaits _finalizing) instead of cutting it.
+            fin = asyncio.ensure_future(self._end(info))
+            self._finalizing.add(fin)
+            fin.add_done_callback(self._finalizing.discard)
+            with contextlib.suppress(asyncio.CancelledError):
+                await asyncio.shield(fin)
+            self._conns.pop(info.id, None)
             writer.close()
             try:
                 await asyncio.wait_for(writer.wait_closed(), 1.0)
