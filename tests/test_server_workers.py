@@ -143,7 +143,7 @@ def test_a_dead_worker_loses_only_its_sessions(server):
 
 
 @pytest.mark.slow
-def test_automatic_mode_moves_sessions_beyond_four_into_worker_processes(tmp_path):
+def test_automatic_mode_moves_sessions_beyond_inline_sessions_into_worker_processes(tmp_path):
     from ardemo.server.host import INLINE_SESSIONS
     from ardemo.server.sessions import LocalSession
     from ardemo.server.workers import RemoteSession
@@ -159,15 +159,11 @@ def test_automatic_mode_moves_sessions_beyond_four_into_worker_processes(tmp_pat
                 ws = await websockets.connect(srv.info.ws_url)
                 assert (await hello(ws, f"h{i}"))["type"] == "welcome"
                 socks.append(ws)
-            assert st.workers is None or not any(isinstance(c.session, RemoteSession) for c in st.headsets.values())
-            for _ in range(600):  # the workers start in the background once the 4th session opens
-                if st.workers is not None:
-                    break
-                await asyncio.sleep(0.1)
-            assert st.workers is not None and st.workers.alive
-            ws = await websockets.connect(srv.info.ws_url)
-            assert (await hello(ws, "fifth"))["type"] == "welcome"
+            assert st.workers is None  # nothing spawned while one process is enough
+            ws = await websockets.connect(srv.info.ws_url, open_timeout=120)  # waits for the workers to start
+            assert (await hello(ws, "one more"))["type"] == "welcome"
             socks.append(ws)
+            assert st.workers is not None and st.workers.alive
             kinds = sorted(type(c.session).__name__ for c in st.headsets.values())
             assert kinds.count("LocalSession") == INLINE_SESSIONS and kinds.count("RemoteSession") == 1, kinds
             for k, w in enumerate(socks):  # every session answers, in process or not

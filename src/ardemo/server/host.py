@@ -46,10 +46,13 @@ WARN_IK_ERROR = 0.01
 """m: the headset shows a warning above this IK residual (the session's reason says why)."""
 MAX_CALIBRATION_TRANSLATION_M = P.MAX_POSITION_M
 """m: a calibration that puts the headset origin farther than this from the robot is refused."""
-INLINE_SESSIONS = 4
-"""Automatic mode (``ik_processes=None``): sessions beyond this many run in worker processes, one
-per core (a frame costs ~1 ms of IK that threads cannot run in parallel; on one core ~8 headsets
-fill the event loop)."""
+INLINE_SESSIONS = 8
+"""Automatic mode (``ik_processes=None``): up to this many sessions run in this process (a frame
+costs ~1-2 ms of CPU, so about 8 headsets at 60 Hz fill one core: that many held p99 < 20 ms in one
+process on a quiet 2-core machine); the next ones run in worker processes, one per core, started
+when the first session beyond it opens (it waits for them, a few seconds, once per server).
+Worker processes cost CPU of their own per frame (pickling, pipes; measured ~+0.3-0.9 ms on a
+contended machine), so they are used only where one process cannot keep up."""
 WORKER_START_WAIT_S = 60.0
 """s a session beyond INLINE_SESSIONS waits for the workers to come up before it runs here."""
 TRIM_AFTER_S = 1.0
@@ -184,8 +187,7 @@ class SessionHost:
         log.info("%d capture worker process(es) ready", n)
 
     def _want_workers(self) -> None:
-        """Automatic mode: start the workers in the background once the in-process sessions near
-        INLINE_SESSIONS, so they are ready when the next headsets connect."""
+        """Automatic mode: start the workers once INLINE_SESSIONS sessions run in this process."""
         if self.config.ik_processes is not None or self.workers is not None or self._workers_starting is not None or self.closed:
             return
 
@@ -241,7 +243,7 @@ class SessionHost:
         spec = self.spec(device, source)
         auto = self.config.ik_processes is None
         n_local = self._local_sessions()
-        if auto and n_local + 1 >= INLINE_SESSIONS:
+        if auto and n_local >= INLINE_SESSIONS:
             self._want_workers()
         if auto and n_local >= INLINE_SESSIONS and self.workers is None and self._workers_starting is not None:
             # a burst of headsets: wait for the workers (seconds, once per server) rather than
