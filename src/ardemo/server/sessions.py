@@ -43,9 +43,11 @@ log = logging.getLogger("ardemo.server")
 
 POOL_SIZE = 8
 """Idle IK solvers kept for the next session (each ~5 MiB)."""
-LIVE_FLUSH_INTERVAL_S = 0.2
+LIVE_FLUSH_INTERVAL_S = 0.4
 """s: live takes flush (and fsync) their journal at least this often, so a crash or SIGKILL of
-the server loses at most this much of a take (plus one fsync, a few ms); see docs/protocol.md."""
+the server loses at most this much of a take (plus one flush, a few ms); see docs/protocol.md.
+A flush costs CPU in the server process (~0.2 ms per frame more at 0.2 s than at the store's
+default 1 s, measured at 60 Hz): 0.4 s keeps the loss well under 1 s at about half that cost."""
 
 
 @dataclass(frozen=True)
