@@ -46,6 +46,7 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from ..errors import ArdemoError
 from ..robot.assets import fetch_mesh_dir
+from ..robot.meshes import twin_stl
 from ..robot.urdf import fetch_urdf
 from . import protocol as P
 from .errors import CaptureFailed, SessionLost
@@ -165,8 +166,10 @@ def page_routes(state: SessionHost, guard: Guard) -> list[BaseRoute]:
 
 
 def robot_routes(state: SessionHost, guard: Guard) -> list[BaseRoute]:
-    """The twin: a URDF generated from ardemo's MuJoCo model, and its STL meshes."""
+    """The twin: a URDF generated from ardemo's MuJoCo model, and light copies of its STL meshes
+    (``robot/meshes.py``: a browser with software GL spent most of a frame on the full ones)."""
     urdf_cache: dict[str, str] = {}
+    mesh_cache: dict[str, bytes] = {}
     mesh_dir = fetch_mesh_dir()
 
     async def urdf(request: Request) -> Response:
@@ -179,7 +182,9 @@ def robot_routes(state: SessionHost, guard: Guard) -> list[BaseRoute]:
         path = mesh_dir / name
         if not _MESH_NAME.match(name) or not path.is_file():
             return PlainTextResponse(f"no mesh {name!r}", status_code=404)
-        return FileResponse(path, media_type="model/stl", headers={"Cache-Control": "max-age=86400"})
+        if name not in mesh_cache:
+            mesh_cache[name] = await state.run(twin_stl, path)
+        return Response(mesh_cache[name], media_type="model/stl", headers={"Cache-Control": "max-age=86400"})
 
     return [Route("/robot/fetch.urdf", urdf), Route("/robot/meshes/{name}", mesh)]
 

@@ -85,7 +85,9 @@ window.__ardemo = app;
 
 // ---- three.js scene --------------------------------------------------------------------------
 const canvas = $('view');
-const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, alpha: true, preserveDrawingBuffer: true });
+// No MSAA and no preserved drawing buffer: with software GL (headless Chromium, some standalone
+// browsers) each cost a large share of a frame (bench/page_fps.py); screenshots still work.
+const renderer = new THREE.WebGLRenderer({ canvas, antialias: false, alpha: true });
 renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
 renderer.setSize(window.innerWidth, window.innerHeight);
 renderer.xr.enabled = true;
@@ -205,6 +207,14 @@ function updateHud() {
   updateIndicators();
 }
 
+// The joints and tint the twin shows now (set from the replies).
+const twinShown = { joints: null, tint: null };
+function sameJoints(a, b) {
+  if (a === null || a.length !== b.length) return false;
+  for (let i = 0; i < a.length; i++) if (a[i] !== b[i]) return false;
+  return true;
+}
+
 function onFeedback(msg) {
   const sent = app.inFlight.get(msg.seq);
   if (sent !== undefined) {
@@ -215,9 +225,18 @@ function onFeedback(msg) {
   app.stats.replies += 1;
   app.lastFeedback = msg;
   if (app.robot) {
-    setTwinJoints(app.robot, app.jointNames, msg.joints);
+    // Only what changed: a held hand answers the same joints frame after frame, and the tint
+    // changes only with the warning state (each costs a walk over the twin's links).
+    if (!sameJoints(twinShown.joints, msg.joints)) {
+      setTwinJoints(app.robot, app.jointNames, msg.joints);
+      twinShown.joints = msg.joints;
+    }
     app.twinSeq = msg.seq;
-    tintTwin(app.robot, msg.warning ? (msg.reason === 'untracked' ? COLORS.untracked : COLORS.warn) : null);
+    const tint = msg.warning ? (msg.reason === 'untracked' ? COLORS.untracked : COLORS.warn) : null;
+    if (tint !== twinShown.tint) {
+      tintTwin(app.robot, tint);
+      twinShown.tint = tint;
+    }
   }
   gripper.setColor(msg.warning ? (msg.reason === 'untracked' ? COLORS.untracked : COLORS.warn) : COLORS.ok);
   gripper.quaternion.fromArray(msg.target.orientation); // x, y, z, w: three.js order
