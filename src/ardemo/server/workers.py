@@ -94,10 +94,12 @@ def worker_main(conn: Any, dataset: str) -> None:  # pragma: no cover - runs in 
                     out: Any = _status(s)
                 else:
                     s = sessions[sid]
+                    # A step changes neither the take nor the calibration: no status comes back
+                    # (pickling the Calibration cost ~0.1-0.3 ms a frame on both ends).
                     if op == "step":
-                        out = (guarded(s.step, args[0]), _status(s))
+                        out = (guarded(s.step, args[0]), None)
                     elif op == "step_ee":
-                        out = (guarded(s.step_ee, *args), _status(s))
+                        out = (guarded(s.step_ee, *args), None)
                     elif op == "start":
                         out = (guarded(s.start_recording), _status(s))
                     elif op == "stop":
