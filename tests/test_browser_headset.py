@@ -78,16 +78,18 @@ def test_headset_page_records_the_hand_path(server, browser, tmp_path):
 
     # The known path: P0 (open) -> P1 = P0 + DX (open, then pinched) -> P2 = P1 + DY (open),
     # tracking lost for a moment at P2.
+    # Dwells in frames, long enough in wall time at the page's full frame rate (~60 fps): the arm
+    # comes from the button at the Fetch's joint velocity limits (the IK's dt is the frames' t).
     h.set_hand(tuple(P0))
-    h.settle(20)  # the arm comes from the button at the Fetch's joint velocity limits
+    h.settle(60)
     h.set_hand(tuple(P0 + DX))
-    h.settle(12)
+    h.settle(36)
     h.pinch(1.0)
     h.settle(8)
     h.pinch(0.0)
     h.settle(3)
     h.set_hand(tuple(P0 + DX + DY))
-    h.settle(12)
+    h.settle(36)
     h.set_tracked(False)
     h.settle(6)
     assert h.js("window.__ardemo.tracked") is False

@@ -99,6 +99,7 @@ export function loadTwin(url) {
         if (o.isMesh && !o.userData.baseColor) {
           // Each mesh gets its own material so the twin can be tinted without touching others.
           o.material = o.material.clone();
+          o.geometry = indexedGeometry(o.geometry);
           o.userData.baseColor = o.material.color.clone();
         }
       });
@@ -108,6 +109,35 @@ export function loadTwin(url) {
     manager.onError = (u) => reject(new Error(`cannot load ${u}`));
     loader.load(url, (r) => { robot = r; finish(); }, undefined, (err) => reject(err));
   });
+}
+
+// An STL mesh as three.js loads it (every triangle with its own 3 vertices) -> an indexed one
+// with shared vertices and smooth normals: the twin's light meshes (server: robot/meshes.py)
+// share each vertex between ~6 triangles, so the GPU (software GL in headless browsers) shades
+// ~6x fewer vertices a frame.
+export function indexedGeometry(geometry) {
+  const pos = geometry.getAttribute('position');
+  if (!pos || geometry.index) return geometry;
+  const seen = new Map();
+  const verts = [];
+  const index = new Uint32Array(pos.count);
+  for (let i = 0; i < pos.count; i++) {
+    const x = pos.getX(i), y = pos.getY(i), z = pos.getZ(i);
+    const key = `${x},${y},${z}`;
+    let k = seen.get(key);
+    if (k === undefined) {
+      k = verts.length / 3;
+      seen.set(key, k);
+      verts.push(x, y, z);
+    }
+    index[i] = k;
+  }
+  const out = new THREE.BufferGeometry();
+  out.setAttribute('position', new THREE.Float32BufferAttribute(verts, 3));
+  out.setIndex(new THREE.BufferAttribute(index, 1));
+  out.computeVertexNormals();
+  geometry.dispose();
+  return out;
 }
 
 // Pose the twin's arm. ``names`` and ``joints`` come from the server (ARM_JOINTS order).
