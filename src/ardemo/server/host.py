@@ -46,14 +46,13 @@ WARN_IK_ERROR = 0.01
 """m: the headset shows a warning above this IK residual (the session's reason says why)."""
 MAX_CALIBRATION_TRANSLATION_M = P.MAX_POSITION_M
 """m: a calibration that puts the headset origin farther than this from the robot is refused."""
-INLINE_SESSIONS = 4
-"""Automatic mode (``ik_processes=None``): up to this many sessions run in this process; the next
-ones run in worker processes, one per core, started when the first session beyond it opens (it
-waits for them, a few seconds, once per server). The event loop also carries every connection's
-WebSocket, JSON and validation work (~0.5 ms a frame) and cannot hand its inline sessions over
-later, so it must keep few: with 8 inline (the former value), 16 headsets put ~1 core of work on
-the loop alone (8 x retarget + IK ~1 ms, 16 x transport) while each worker had 4 sessions. Worker
-processes cost some CPU of their own per frame (pickling, pipes), so a small lab stays in one process."""
+INLINE_SESSIONS = 8
+"""Automatic mode (``ik_processes=None``): up to this many sessions run in this process (a frame
+costs ~1-2 ms of CPU, so about 8 headsets at 60 Hz fill one core: that many held p99 < 20 ms in one
+process on a quiet 2-core machine); the next ones run in worker processes, one per core, started
+when the first session beyond it opens (it waits for them, a few seconds, once per server).
+Worker processes cost CPU of their own per frame (pickling, pipes; measured ~+0.3-0.9 ms on a
+contended machine), so they are used only where one process cannot keep up."""
 WORKER_START_WAIT_S = 60.0
 """s a session beyond INLINE_SESSIONS waits for the workers to come up before it runs here."""
 TRIM_AFTER_S = 1.0
