@@ -173,19 +173,46 @@ def test_continuous_joints_do_not_wind_up_on_unreachable_targets():
     for _ in range(300):  # back in reach: converges again
         r = ik.track([0.6, 0.1, 0.5], TOP_DOWN_QUAT, dt=1 / 60)
     assert r.converged
-    # a warm start already beyond that range (a caller's joints) is never wound further nor
-    # pulled back with a jump; held at its bound by a target that needs more turn, the arm
-    # unwinds a turn at the velocity limit and meets the target within the range
+    # a warm start already beyond that range (a caller's joints) is followed from where it is:
+    # never wound further, not pulled back towards home
     wound = HOME_JOINTS.copy()
     wound[6] += 3 * np.pi
     pose = FetchKinematics().fk(wound)
     ik.reset(wound)
-    prev, unwound = wound.copy(), None
-    for i in range(300):
+    for _ in range(30):
         r = ik.track(pose.pos + [0.0, 0.01, 0.0], pose.quat, dt=1 / 60)
-        assert np.all(np.abs(r.joints - prev) <= vmax / 60 + 1e-9) and r.joints[6] <= wound[6] + 1e-9
+        assert r.joints[6] <= wound[6] + 1e-9
+    assert r.converged and abs(r.joints[6] - wound[6]) < 0.2
+
+
+def test_a_hand_that_keeps_spinning_unwinds_the_wrist_at_its_bound_and_tracks_again():
+    # the target spins about the gripper's own axis for three turns: each time the wrist roll
+    # reaches its bound (2 pi from home) the stream chooses the solution a turn back, unwinds at
+    # the velocity limit (no jump) and tracks again; it is never held at the bound
+    from ardemo.transforms import quat_from_axis_angle, quat_mul
+
+    ik = FetchIK()
+    kin = FetchKinematics()
+    start = HOME_JOINTS.copy()
+    start[6] += 1.5 * np.pi  # already 3/4 of a turn wound
+    pose = kin.fk(start)
+    ik.reset(start)
+    vmax = np.array([VELOCITY_LIMITS[n] for n in ARM_JOINTS])
+    rate, speed = 60.0, 1.0  # Hz, rad/s
+    prev, stretches, run = start.copy(), [], 0
+    n = int(3 * 2 * np.pi / speed * rate)
+    for i in range(n):
+        q = quat_mul(pose.quat, quat_from_axis_angle([1.0, 0.0, 0.0], speed * i / rate))
+        r = ik.track(pose.pos, q, dt=1 / rate)
+        assert np.all(np.abs(r.joints - prev) <= vmax / rate + 1e-9)
+        assert abs(r.joints[6] - HOME_JOINTS[6]) <= 2 * np.pi + 1e-9
         prev = r.joints
-        if unwound is None and r.converged:
-            unwound = i / 60
-    assert r.converged and abs(r.joints[6] - HOME_JOINTS[6]) <= bound
-    assert unwound is not None and unwound < 2 * np.pi / vmax[6] + 0.5
+        if not r.converged:
+            run += 1
+        elif run:
+            stretches.append(run / rate)
+            run = 0
+    assert r.converged and run == 0
+    # from 3/4 of a turn, three more turns hit the bound three times (at 1/4, 5/4 and 9/4 turns)
+    assert len(stretches) == 3
+    assert max(stretches) < 2 * np.pi / (vmax[6] - speed) + 0.5  # each: one turn back while the hand turns on

@@ -1,6 +1,7 @@
-"""robot: the Fetch arm model (gymnasium-robotics MJCF), joint names and limits, FK and IK (mink).
+"""robot: the Fetch arm model (gymnasium-robotics MJCF), joint names and limits, FK and IK
+(box-constrained damped least squares on MuJoCo's kinematics).
 
-``FetchIK``/``IKResult`` and ``FetchKinematics``/``Pose`` load on first use (mink and MuJoCo take
+``FetchIK``/``IKResult`` and ``FetchKinematics``/``Pose`` load on first use (MuJoCo and DAQP take
 a moment to import), so that constants such as ``ARM_JOINTS`` are cheap to import.
 """
 

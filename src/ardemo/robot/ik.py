@@ -23,14 +23,19 @@ rotation error's Jacobian includes the inverse left Jacobian of SO(3), so the mo
 first order even for large orientation errors.
 
 Targets that cannot be met. When the position cannot be reached the position comes first: the
-answer is the closest feasible grip position (for ``[1.8, 0, 0.6]`` the straight arm pointing at
-it, 0.77 m short), the orientation as good as it can be there. :meth:`FetchIK.solve` does this in
-a second phase with the orientation weight ``PRIORITY_WEIGHT`` when no seed converged, comparing
-answers by position error first (ties within 10 um by orientation error, ties within 1e-4 rad
-by the distance from home, then by seed order, so the choice cannot flip on a rounding difference). :meth:`FetchIK.track` sets the weight per
-frame from the frame's starting position error ``e``: ``orientation_cost`` while ``e`` is within
-``PRIORITY_FROM`` and ``orientation_cost * PRIORITY_FROM / e`` (at least ``PRIORITY_WEIGHT``)
-beyond, so a stretched arm points at the hand and catching up moves the grip point first.
+answer is the closest feasible grip position, the orientation as good as it can be there (for
+``[1.8, 0, 0.6]`` the straight arm pointing at it, 0.662 m short; a grid over the straight arm and
+20,000 random configurations find none closer). :meth:`FetchIK.solve` does this in a second
+phase with the orientation weight ``PRIORITY_WEIGHT`` when no seed converged, comparing answers
+by position error first (ties within 10 um by orientation error, ties within 1e-4 rad by the
+distance from home, then by seed order, so the choice cannot flip on a rounding difference).
+:meth:`FetchIK.track` puts the position first always: its orientation weight is
+``stream_orientation_cost`` (default ``PRIORITY_WEIGHT``, 0.003 m/rad: a radian of orientation
+counts like 3 mm), so a stretched arm points at the hand, and when the hand comes back after
+spinning faster than the wrist can follow, the grip point is on the target at once and the
+orientation catches up. (With 0.5 the arm drifted away following the orientation and came back
+late; with a weight that changed with the error the answer flipped between two compromises
+from frame to frame.) The posture weight is scaled with the orientation weight.
 
 Continuous joints. ``upperarm_roll``, ``forearm_roll`` and ``wrist_roll`` have no position limit
 on the real Fetch; unbounded, they wound up on out-of-reach stretches (32.9 rad was seen), and a
@@ -40,14 +45,17 @@ every orientation is reachable turning either way round, so no reachable pose is
 warm start already outside is followed from where it is (the bound is widened to it: the joint
 is never pulled back with a jump, and never winds further).
 
-A bound must not trap a stream: when the local answer is held at a roll bound and misses the
-target, :meth:`FetchIK.track` chooses globally: it re-seeds at the answer with each trapped roll
-joint moved by 2 pi inwards (the same physical pose) and, failing that, solves from restarts; of
-the solutions that meet the target it takes the one nearest in joint space (the least travel time
-at the velocity limits). The arm then moves there in joint space at its velocity limits (the
-wrist unwinds a turn, as a real arm would have to), the destination following the target frame
-by frame, and tracks normally from there. While the target cannot be met at all, the search is
-retried at most every ``GLOBAL_RETRY_S`` seconds.
+Neither a bound nor a local minimum traps a stream. When a stream's answer has missed the target
+by more than ``STUCK_POS`` / ``STUCK_ROT`` for ``STUCK_S``, never moving at full speed and without
+the objective falling by a fifth, :meth:`FetchIK.track` chooses globally: it solves from the
+answer with each roll joint that sits at its bound moved by 2 pi inwards (the same physical pose)
+and, failing that, from ``HOME_JOINTS`` and the restarts; of the solutions that meet the target it
+takes the one nearest in joint space (the least travel time at the velocity limits). The arm then
+moves there in joint space at its velocity limits (a wrist held at its bound unwinds a turn, as
+a real arm would have to), the destination following the target frame by frame, and tracks
+locally from there. A target beyond the arm's reach sphere is not searched; after a search that
+found nothing the next waits ``GLOBAL_RETRY_S`` unless the target moved (2 cm or 10 degrees), and
+a search costs at most ``GLOBAL_ITERATIONS`` iterations per seed.
 
 Streams (:meth:`FetchIK.track`) warm-start from the previous answer and keep every joint within
 its velocity limit over the frame interval (capped at ``MAX_STEP_DT``, so that no joint moves more
@@ -83,14 +91,23 @@ CONTINUOUS_RANGE = 2.0 * np.pi
 """rad: each continuous joint is kept within this of ``HOME_JOINTS`` (see the module notes)."""
 CONTINUOUS_JOINTS = ("upperarm_roll_joint", "forearm_roll_joint", "wrist_roll_joint")
 """The Fetch arm's continuous (roll) joints."""
-PRIORITY_WEIGHT = 0.01
-"""m/rad: the orientation weight while the position cannot be met (position first)."""
-PRIORITY_FROM = 0.01
-"""m: in streams, a starting position error beyond this lowers the orientation weight."""
+PRIORITY_WEIGHT = 0.003
+"""m/rad: the orientation weight that puts the position first (solve's second phase, streams)."""
 MAX_STEP_DT = 1.0
 """s: the longest frame interval the velocity limits are applied over (see the module notes)."""
 GLOBAL_RETRY_S = 0.25
-"""s: after a global search found no solution, a stream retries it at most this often."""
+"""s: after a global search found no solution, a stream retries it at most this often (unless the
+target moved)."""
+GLOBAL_ITERATIONS = 60
+"""Iterations per seed of a stream's global search (from a fresh seed a reachable target
+converges in far fewer)."""
+STUCK_POS = 5e-3
+"""m: a stream answer within this (and ``STUCK_ROT``) of the target is never stuck."""
+STUCK_ROT = np.deg2rad(5.0)
+"""rad: see ``STUCK_POS``."""
+STUCK_S = 0.1
+"""s: a stream that has missed the target this long without the objective falling by a fifth is
+stuck (see the module notes)."""
 LAMBDA0 = 1e-4
 """Initial Levenberg-Marquardt damping (units of J^T J: m^2/rad^2)."""
 LAMBDA_MIN = 1e-9
@@ -146,6 +163,9 @@ class _Eval:
         return self.pe <= 0.25 * POS_TOL and self.re <= 0.25 * ROT_TOL
 
 
+_EYE3 = np.eye(3)
+
+
 def _skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
     x, y, z = v.tolist()
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
@@ -155,12 +175,12 @@ def _so3_left_jacobian_inverse(phi: NDArray[np.float64]) -> NDArray[np.float64]:
     """J_l^-1(phi): d log(exp(w) exp(phi)) / dw at w = 0 (identity where it is singular, at pi)."""
     th = math.sqrt(float(phi @ phi))
     if th > 3.0:  # near pi the log itself jumps; the plain angular Jacobian is the better model
-        return np.eye(3)
+        return _EYE3
     P = _skew(phi)
     if th < 1e-6:
-        return np.eye(3) - 0.5 * P
+        return _EYE3 - 0.5 * P
     k = 1.0 / (th * th) - (1.0 + math.cos(th)) / (2.0 * th * math.sin(th))
-    return np.eye(3) - 0.5 * P + k * (P @ P)
+    return _EYE3 - 0.5 * P + k * (P @ P)
 
 
 class FetchIK:
@@ -169,13 +189,15 @@ class FetchIK:
     One instance owns one ``MjModel``/``MjData`` pair and the stream state; it is not thread-safe.
 
     Args:
-        orientation_cost: orientation weight w (m/rad) while the pose can be met (0 = position only).
+        orientation_cost: orientation weight w (m/rad) of :meth:`solve` (0 = position only).
         posture_cost: weight c of the posture regulariser towards ``HOME_JOINTS``.
         max_iterations: iterations for :meth:`solve` (per seed and phase).
         stream_iterations: at most this many iterations per :meth:`track` call.
         restarts: extra seeds :meth:`solve` tries when the first does not converge.
         solver: QP backend for constrained steps (``daqp`` directly; another name via qpsolvers).
         options: the model (torso height, fingers).
+        stream_orientation_cost: the orientation weight of :meth:`track` (position first, see
+            the module notes; at most ``orientation_cost``).
     """
 
     def __init__(
@@ -187,6 +209,7 @@ class FetchIK:
         restarts: int = 4,
         solver: str = "daqp",
         options: FetchModelOptions = FetchModelOptions(),
+        stream_orientation_cost: float = PRIORITY_WEIGHT,
     ) -> None:
         self.kin = FetchKinematics(options)
         self.model = self.kin.model
@@ -196,11 +219,15 @@ class FetchIK:
         self.restarts = restarts
         self.stream_iterations = stream_iterations
         self.orientation_cost = float(orientation_cost)
+        self.stream_orientation_cost = min(float(stream_orientation_cost), self.orientation_cost)
         self.posture_cost = float(posture_cost)
         m = self.model
         ids = [m.joint(mjcf_joint(n)).id for n in ARM_JOINTS]
         self._qadr = np.asarray(m.jnt_qposadr[ids], dtype=np.int64)
         self._dadr = np.asarray(m.jnt_dofadr[ids], dtype=np.int64)
+        # the arm's Jacobian columns: a slice when they are contiguous (the plain arm), else indices
+        d0 = int(self._dadr[0])
+        self._dcols = slice(d0, d0 + 7) if np.array_equal(self._dadr, np.arange(d0, d0 + 7)) else self._dadr
         self._site_id = m.site(GRIP_SITE).id
         self._home = np.asarray(HOME_JOINTS, dtype=np.float64).copy()
         self._roll = np.array([ARM_JOINTS.index(n) for n in CONTINUOUS_JOINTS], dtype=np.int64)
@@ -212,6 +239,12 @@ class FetchIK:
             raise IKTargetError("the Fetch model has an unlimited joint that is not one of the roll joints")
         self.lower, self.upper = lo, hi
         self.vmax = np.array([VELOCITY_LIMITS[n] for n in ARM_JOINTS])
+        # the reach sphere: centred on the shoulder pan axis at the height of the shoulder lift
+        # axis; the straight arm pointing forward is the farthest the grip point gets from it
+        mujoco.mj_kinematics(m, self.data)
+        pan, lift = (m.joint(mjcf_joint(n)).id for n in ("shoulder_pan_joint", "shoulder_lift_joint"))
+        self._reach_c = np.array([self.data.xanchor[pan][0], self.data.xanchor[pan][1], self.data.xanchor[lift][2]])
+        self._reach_r = float(np.linalg.norm(self.kin.fk(np.zeros(7)).pos - self._reach_c)) + POS_TOL
         margin = 0.02  # FetchKinematics.at_limit's default margin (IKResult.at_limit)
         self._at_lo, self._at_hi = self.kin.lower + margin, self.kin.upper - margin
         self._jacp = np.zeros((3, m.nv))
@@ -221,6 +254,9 @@ class FetchIK:
         self._tconj = np.zeros(4)
         self._phi = np.zeros(3)
         self._sense = np.zeros(7, dtype=c_int)
+        self._dq = np.zeros(7)
+        self._J6 = np.zeros((6, 7))  # stacked Jacobian of the weighted pose residual
+        self._r6 = np.zeros(6)
         self._no_rows = np.zeros((0, 7))
         self._eye7 = np.eye(7)
         # the target of the current call
@@ -229,8 +265,10 @@ class FetchIK:
         # stream state
         self._last: NDArray[np.float64] | None = None
         self._lam = LAMBDA0
-        self._t = 0.0  # stream time (s), for GLOBAL_RETRY_S
+        self._t = 0.0  # stream time (s)
+        self._stuck_ref: tuple[float, float] | None = None  # (time, objective) while missing the target
         self._retry_at = -math.inf
+        self._retry_target: tuple[NDArray[np.float64], NDArray[np.float64] | None] | None = None
         self._dest: NDArray[np.float64] | None = None  # where a global choice sends the arm
         self._pose_q: NDArray[np.float64] | None = None  # the joints of the last answer, and their pose
         self._pose: Pose | None = None
@@ -251,6 +289,13 @@ class FetchIK:
         self._tquat = q
         mujoco.mju_negQuat(self._tconj, q)
 
+    def _c2(self, w: float) -> float:
+        """The posture weight squared for orientation weight ``w``: scaled with it, so that the
+        posture pulls the orientation off by the same small amount whatever the weight."""
+        if self._tquat is None or self.orientation_cost <= 0.0:
+            return self.posture_cost**2
+        return (self.posture_cost * w / self.orientation_cost) ** 2
+
     def _eval(self, q: NDArray[np.float64], w: float) -> _Eval:
         """Forward kinematics of ``q`` into ``self.data`` and the objective f_w there."""
         q = np.array(q, dtype=np.float64)
@@ -263,7 +308,7 @@ class FetchIK:
         dp = pos - self._tpos
         pe2 = float(dp @ dp)
         dq = q - self._home
-        f = pe2 + self.posture_cost**2 * float(dq @ dq)
+        f = pe2 + self._c2(w) * float(dq @ dq)
         if self._tquat is None:
             return _Eval(q, math.sqrt(pe2), 0.0, dp, None, f, pos, quat)
         mujoco.mju_mulQuat(self._qerr, quat, self._tconj)  # R(q) R*^T
@@ -277,34 +322,43 @@ class FetchIK:
         m, d = self.model, self.data
         mujoco.mj_comPos(m, d)
         mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self._site_id)
-        Jp = self._jacp[:, self._dadr]
-        c2 = self.posture_cost**2
-        A = Jp.T @ Jp
-        g = Jp.T @ ev.dp + c2 * (ev.q - self._home)
+        c2 = self._c2(w)
         if ev.phi is not None and w > 0.0:
-            Jr = _so3_left_jacobian_inverse(ev.phi) @ self._jacr[:, self._dadr]
-            A += (w * w) * (Jr.T @ Jr)
-            g += (w * w) * (Jr.T @ ev.phi)
+            J = self._J6
+            J[:3] = self._jacp[:, self._dcols]
+            np.matmul(_so3_left_jacobian_inverse(ev.phi), self._jacr[:, self._dcols], out=J[3:])
+            J[3:] *= w
+            r = self._r6
+            r[:3] = ev.dp
+            np.multiply(ev.phi, w, out=r[3:])
+        else:
+            J, r = self._jacp[:, self._dcols], ev.dp
+        A = J.T @ J
+        g = J.T @ r + c2 * (ev.q - self._home)
         A.flat[::8] += c2
         return A, g
 
     def _box_step(self, A: NDArray[np.float64], g: NDArray[np.float64], lam: float, lo: NDArray[np.float64], hi: NDArray[np.float64]) -> NDArray[np.float64]:
         """argmin 0.5 dq^T (A + lam I) dq + g^T dq subject to lo <= dq <= hi."""
         H = A + lam * self._eye7
-        dq = -np.linalg.solve(H, g)
-        if bool(np.all(dq >= lo)) and bool(np.all(dq <= hi)):
+        L = H.copy()
+        mujoco.mju_cholFactor(L, 0.0)  # H is positive definite (lam > 0, posture > 0)
+        dq = self._dq
+        mujoco.mju_cholSolve(dq, L, g)
+        dq = -dq
+        if _within(dq.tolist(), lo.tolist(), hi.tolist()):
             return dq
         if _daqp is not None and self.solver == "daqp":
             x, _, exitflag, _ = _daqp.solve(H, g, self._no_rows, hi, lo, self._sense)
             if exitflag > 0:
-                return np.clip(x, lo, hi)
+                return np.minimum(np.maximum(x, lo), hi)
         else:
             import qpsolvers
 
             x = qpsolvers.solve_qp(H, g, lb=lo, ub=hi, solver=self.solver)
             if x is not None:
-                return np.clip(x, lo, hi)
-        return np.clip(dq, lo, hi)  # pragma: no cover - a box QP with H positive definite is always solvable
+                return np.minimum(np.maximum(x, lo), hi)
+        return np.minimum(np.maximum(dq, lo), hi)  # pragma: no cover - a box QP with H positive definite is always solvable
 
     def _descend(self, ev: _Eval, w: float, lo: NDArray[np.float64], hi: NDArray[np.float64], iterations: int, lam: float) -> tuple[_Eval, int, float]:
         """Levenberg-Marquardt from ``ev`` within ``lo <= q <= hi``: at most ``iterations``
@@ -323,7 +377,7 @@ class FetchIK:
             if not bool(np.any(dq)):  # held at the box in every descent direction
                 break
             it += 1
-            trial = self._eval(np.clip(ev.q + dq, lo, hi), w)
+            trial = self._eval(np.minimum(np.maximum(ev.q + dq, lo), hi), w)
             if trial.f < ev.f:
                 ev, model = trial, None
                 lam = max(lam / 3.0, LAMBDA_MIN)
@@ -385,7 +439,7 @@ class FetchIK:
         for group in (seeds, restarts):
             best, best_cost = None, math.inf
             for s in group:
-                ev, _, _ = self._descend(self._eval(s, w), w, self.lower, self.upper, self.max_iterations, LAMBDA0)
+                ev, _, _ = self._descend(self._eval(s, w), w, self.lower, self.upper, min(self.max_iterations, GLOBAL_ITERATIONS), LAMBDA0)
                 if self._converged(ev):
                     cost = float(np.max(np.abs(ev.q - q0) / self.vmax))
                     if cost < best_cost:
@@ -433,7 +487,9 @@ class FetchIK:
         self._last = None if joints is None else np.clip(np.asarray(joints, dtype=np.float64), self.kin.lower, self.kin.upper)
         self._lam = LAMBDA0
         self._t = 0.0
+        self._stuck_ref = None
         self._retry_at = -math.inf
+        self._retry_target = None
         self._dest = None
 
     @property
@@ -448,27 +504,42 @@ class FetchIK:
             return Pose(self._pose.pos.copy(), self._pose.quat.copy())
         return self.kin.fk(result.joints)
 
-    def _stream_weight(self, pe: float) -> float:
-        w = self.orientation_cost
-        if pe <= PRIORITY_FROM:
-            return w
-        return max(w * PRIORITY_FROM / pe, min(PRIORITY_WEIGHT, w))
+    def _stuck(self, ev: _Eval) -> bool:
+        """Whether a stream answer ``ev`` (not converged, not velocity-limited) is stuck: it has
+        missed the target for ``STUCK_S``, never at full speed, and the objective has not fallen
+        by a fifth over that time."""
+        if self._stuck_ref is None:
+            self._stuck_ref = (self._t, ev.f)
+            return False
+        t_ref, f_ref = self._stuck_ref
+        if self._t - t_ref < STUCK_S - 1e-9:
+            return False
+        self._stuck_ref = (self._t, ev.f)
+        return ev.f > 0.8 * f_ref
 
-    def _trapped(self, ev: _Eval, w: float, lo: NDArray[np.float64], hi: NDArray[np.float64]) -> list[tuple[int, float]]:
-        """The roll joints held at their bound by ``ev`` that the objective pushes outwards, each
-        with the direction (-1, +1) of the 2 pi shift that brings it inside; ``ev`` misses."""
-        out = []
+    def _may_search(self) -> bool:
+        """A global search could find something: the target is within the reach sphere, and
+        either the retry time has come or the target moved since the last search that failed."""
+        if float(np.linalg.norm(self._tpos - self._reach_c)) > self._reach_r:
+            return False
+        if self._t >= self._retry_at or self._retry_target is None:
+            return True
+        pos, quat = self._retry_target
+        if float(np.linalg.norm(self._tpos - pos)) > 0.02:
+            return True
+        if (quat is None) != (self._tquat is None):
+            return True
+        return quat is not None and self._tquat is not None and 2.0 * math.acos(min(1.0, abs(float(quat @ self._tquat)))) > np.deg2rad(10.0)
+
+    def _unwound_seeds(self, q: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+        """``q`` with every roll joint at its bound moved by 2 pi inwards (none if none is)."""
+        seed = q.copy()
         for j in self._roll.tolist():
-            qj = float(ev.q[j])
-            if qj >= hi[j] - 1e-9:
-                out.append((j, -1.0))
-            elif qj <= lo[j] + 1e-9:
-                out.append((j, 1.0))
-        if not out:
-            return out
-        self._eval(ev.q, w)  # the kinematics of ev for its gradient
-        _, g = self._gradient_model(ev, w)
-        return [(j, s) for j, s in out if g[j] * s > 0.0]  # descent (-g) points outwards
+            if q[j] >= self.upper[j] - 1e-6:
+                seed[j] -= 2.0 * np.pi
+            elif q[j] <= self.lower[j] + 1e-6:
+                seed[j] += 2.0 * np.pi
+        return [] if np.array_equal(seed, q) else [seed]
 
     def track(self, pos: ArrayLike, quat: ArrayLike | None = None, dt: float | None = None) -> IKResult:
         """Follow a stream of targets: warm start from the previous answer.
@@ -491,36 +562,38 @@ class FetchIK:
         reach = self.vmax * min(dt, MAX_STEP_DT)
         lo_b, hi_b = self._bounds(q_prev)
         lo, hi = np.maximum(lo_b, q_prev - reach), np.minimum(hi_b, q_prev + reach)
+        w = self.stream_orientation_cost
         iters = 0
         if self._dest is not None:  # on the way to a globally chosen solution
-            w = self.orientation_cost
-            dest, iters, _ = self._descend(self._eval(self._dest, w), w, self.lower, self.upper, self.stream_iterations, LAMBDA0)
+            wd = self.orientation_cost
+            dest, iters, _ = self._descend(self._eval(self._dest, wd), wd, self.lower, self.upper, self.stream_iterations, LAMBDA0)
             if self._converged(dest):
-                q = np.clip(dest.q, lo, hi)
-                if np.array_equal(q, dest.q):
-                    self._dest = None  # arrived: from here the local iteration tracks again
-                else:
-                    self._dest = dest.q
+                q = np.minimum(np.maximum(dest.q, lo), hi)
+                self._dest = None if np.array_equal(q, dest.q) else dest.q  # None: arrived
                 ev = self._eval(q, w)
-                self._last = q
+                self._last = ev.q
+                self._stuck_ref = None
                 return self._result(ev, iters, velocity_limited=self._dest is not None)
             self._dest = None  # the target left the reach of that branch: track locally
-        w = self._stream_weight(self._eval(q_prev, self.orientation_cost).pe)
         ev, n, self._lam = self._descend(self._eval(q_prev, w), w, lo, hi, self.stream_iterations, self._lam)
         iters += n
-        if not self._converged(ev) and self._t >= self._retry_at:
-            trapped = self._trapped(ev, w, lo_b, hi_b)
-            if trapped:
-                seed = ev.q.copy()
-                for j, s in trapped:
-                    seed[j] += s * 2.0 * np.pi
-                dest = self._global(q_prev, [np.clip(seed, self.lower, self.upper)])
-                if dest is None:
-                    self._retry_at = self._t + GLOBAL_RETRY_S
-                else:
-                    self._dest = dest.q
-                    q = np.clip(dest.q, lo, hi)
-                    ev = self._eval(q, self.orientation_cost)
-        self._last = ev.q.copy()
         limited = bool(np.any(np.abs(ev.q - q_prev) >= reach * (1.0 - 1e-9)))
+        if (ev.pe <= STUCK_POS and ev.re <= STUCK_ROT) or limited:  # nearly met, or at full speed: not stuck
+            self._stuck_ref = None
+        elif self._stuck(ev) and self._may_search():
+            dest = self._global(q_prev, self._unwound_seeds(ev.q))
+            if dest is None:
+                self._retry_at = self._t + GLOBAL_RETRY_S
+                self._retry_target = (self._tpos.copy(), None if self._tquat is None else self._tquat.copy())
+            else:
+                self._dest = dest.q
+                ev = self._eval(np.minimum(np.maximum(dest.q, lo), hi), w)
+                limited = True
+        self._last = ev.q
         return self._result(ev, iters, velocity_limited=limited and not self._converged(ev))
+
+
+def _within(values: list[float], lower: list[float], upper: list[float]) -> bool:
+    """lower <= values <= upper elementwise (False for NaN), on Python floats: cheaper than
+    numpy for seven numbers."""
+    return all(lo <= v <= hi for v, lo, hi in zip(values, lower, upper))
