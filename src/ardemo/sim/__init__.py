@@ -3,24 +3,26 @@
 Importing this package registers ``ardemo/FetchJointReach3-v0``, ``ardemo/FetchJointPush-v0`` and
 ``ardemo/FetchJointPickPlace-v0`` with gymnasium (once). ``gymnasium_robotics`` is imported only
 when the stock judge is first used, quietly (see :mod:`ardemo.sim.stock`).
+
+The modules form a DAG, lowest first (no import inside a function hides an arrow): ``scene``;
+``criteria`` (success bookkeeping, ordered waypoint arrivals) and ``render`` (offscreen
+renderer); ``stock`` (the gymnasium-robotics judge) and ``env`` (the gymnasium envs); ``replay``
+(one episode, both judges); ``video``; ``batch`` (whole datasets). ``scripted`` needs only
+``scene``.
 """
 
 import os as _os
 
 _os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering; read when mujoco is imported
 
+from .batch import ReplayFailure, ReplayJob, replay_dataset  # noqa: E402
+from .criteria import waypoint_arrivals  # noqa: E402
 from .env import ENV_IDS, FetchJointEnv, register_envs  # noqa: E402
-from .replay import JUDGES, JudgeKit, ReplayFailure, ReplayJob, ReplayResult, judge_episode, replay_dataset, replay_episode, summarize, waypoint_arrivals  # noqa: E402
+from .replay import JUDGES, JudgeKit, ReplayResult, judge_episode, replay_episode, summarize  # noqa: E402
 from .scene import TASKS, FetchSim, SimParams  # noqa: E402
+from .video import render_episode_video  # noqa: E402
 
 register_envs()
-
-
-def render_episode_video(*args, **kwargs):  # noqa: ANN002, ANN003 - thin lazy wrapper
-    """See :func:`ardemo.sim.video.render_episode_video` (imported on first use)."""
-    from .video import render_episode_video as _render
-
-    return _render(*args, **kwargs)
 
 
 __all__ = [

@@ -35,6 +35,35 @@ def goal_on_table(goal: ArrayLike) -> bool:
     return bool(abs(float(np.asarray(goal)[2]) - BLOCK_Z) <= ON_TABLE_TOLERANCE)
 
 
+def waypoint_arrivals(path: ArrayLike, waypoints: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """The ordered closest approaches of a path to waypoints.
+
+    Returns sample indices ``a_0 <= a_1 <= ...`` (one per waypoint) minimising the sum of the
+    distances ``|path[a_i] - w_i|`` (dynamic programming), and those distances (m).
+    """
+    p = np.asarray(path, dtype=np.float64)
+    w = np.asarray(waypoints, dtype=np.float64)
+    d = np.linalg.norm(p[None, :, :] - w[:, None, :], axis=2)  # (W, N)
+    n_w, n = d.shape
+    if n == 0:
+        raise ValueError("the path is empty")
+    cost = d[0].copy()
+    back = np.zeros((n_w, n), dtype=np.int64)
+    back[0] = np.arange(n)
+    for i in range(1, n_w):
+        # best previous index <= j: running argmin of cost (ties to the earliest)
+        run_min = np.minimum.accumulate(cost)
+        is_new = np.concatenate([[True], cost[1:] < run_min[:-1]])
+        best_idx = np.maximum.accumulate(np.where(is_new, np.arange(n), 0))
+        back[i] = best_idx
+        cost = run_min + d[i]
+    idx = np.empty(n_w, dtype=np.int64)
+    idx[-1] = int(np.argmin(cost))
+    for i in range(n_w - 1, 0, -1):
+        idx[i - 1] = back[i][idx[i]]
+    return idx, d[np.arange(n_w), idx]
+
+
 class Tracker:
     """Follows one simulated episode and says whether (and how well) the task is done."""
 
@@ -118,11 +147,9 @@ class Tracker:
     def episode_distance(self) -> float:
         """push: final block-goal distance; pick_place: at the last release if judged there (air
         goal), else final; reach3: the largest over the waypoints of the grip's closest approach,
-        taken in order (:func:`~ardemo.sim.replay.waypoint_arrivals`; finite even for waypoints
+        taken in order (:func:`waypoint_arrivals`; finite even for waypoints
         the task never counted as eligible) (m)."""
         if self.task == "reach3":
-            from .replay import waypoint_arrivals
-
             path = self.grip_path()
             if len(path) == 0:
                 return float("inf")

@@ -48,6 +48,7 @@ from numpy.typing import NDArray
 
 from ..robot.fetch import HOME_JOINTS, joint_limits_array, velocity_limits_array
 from . import criteria
+from .render import SceneRenderer
 from .scene import FINGER_OPEN, N_WAYPOINTS, FetchSim, SimParams, check_task
 
 ENV_IDS: dict[str, str] = {
@@ -158,8 +159,6 @@ class FetchJointEnv(gym.Env):
         if self.render_mode != "rgb_array":
             return None
         if self._renderer is None:
-            from .video import SceneRenderer
-
             self._renderer = SceneRenderer(self.sim.model, *self._size)
         return self._renderer.render(self.sim.data)
 

@@ -8,26 +8,27 @@ further apart, is spread over the whole interval instead of being a jump). The a
 ``j[0]`` with the gripper open; after the last sample the target is held for ``settle`` seconds
 (so a released block lands) and the task's criterion is read.
 
-The stock replay (``judge="gymnasium"``) is :class:`~ardemo.sim.stock.StockJudge`.
+The stock replay (``judge="gymnasium"``) is :class:`~ardemo.sim.stock.StockJudge`. Whole datasets:
+:func:`~ardemo.sim.batch.replay_dataset`.
 """
 
 from __future__ import annotations
 
-import os
 import time as _time
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from ..dataset.schema import Episode
 from ..errors import ArdemoError, TaskError
 from ..robot.kinematics import FetchKinematics
+from .criteria import waypoint_arrivals
 from .env import FetchJointEnv
 from .scene import FetchSim, check_task
+from .stock import STOCK_DT, StockJudge
 
 JUDGES: tuple[str, ...] = ("ardemo", "gymnasium")
 SETTLE = 0.5
@@ -100,35 +101,6 @@ def _check(ep: Episode) -> None:
         raise ArdemoError(f"episode {ep.id} has times that do not strictly increase.")
 
 
-def waypoint_arrivals(path: ArrayLike, waypoints: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-    """The ordered closest approaches of a path to waypoints.
-
-    Returns sample indices ``a_0 <= a_1 <= ...`` (one per waypoint) minimising the sum of the
-    distances ``|path[a_i] - w_i|`` (dynamic programming), and those distances (m).
-    """
-    p = np.asarray(path, dtype=np.float64)
-    w = np.asarray(waypoints, dtype=np.float64)
-    d = np.linalg.norm(p[None, :, :] - w[:, None, :], axis=2)  # (W, N)
-    n_w, n = d.shape
-    if n == 0:
-        raise ValueError("the path is empty")
-    cost = d[0].copy()
-    back = np.zeros((n_w, n), dtype=np.int64)
-    back[0] = np.arange(n)
-    for i in range(1, n_w):
-        # best previous index <= j: running argmin of cost (ties to the earliest)
-        run_min = np.minimum.accumulate(cost)
-        is_new = np.concatenate([[True], cost[1:] < run_min[:-1]])
-        best_idx = np.maximum.accumulate(np.where(is_new, np.arange(n), 0))
-        back[i] = best_idx
-        cost = run_min + d[i]
-    idx = np.empty(n_w, dtype=np.int64)
-    idx[-1] = int(np.argmin(cost))
-    for i in range(n_w - 1, 0, -1):
-        idx[i - 1] = back[i][idx[i]]
-    return idx, d[np.arange(n_w), idx]
-
-
 def replay_episode(
     ep: Episode,
     env: FetchJointEnv | None = None,
@@ -181,8 +153,6 @@ def judge_episode(ep: Episode, judge: Any = None, settle: float = SETTLE, kinema
     The path handed to the stock env is FK of the joints linearly interpolated at its 25 Hz
     control times, i.e. exactly the motion our replay commands.
     """
-    from .stock import STOCK_DT, StockJudge
-
     _check(ep)
     wall0 = _time.perf_counter()
     kin = kinematics or FetchKinematics()
@@ -224,14 +194,6 @@ class _Resampled:
         )
 
 
-def _open_dataset(ds: Any) -> Any:
-    if isinstance(ds, (str, os.PathLike)):
-        from ..dataset import Dataset
-
-        return Dataset.open(Path(ds))
-    return ds
-
-
 class JudgeKit:
     """The sims one process needs to judge episodes, made on first use and reused: one
     :class:`FetchJointEnv` and one stock judge per task, one kinematics model. Close it when done."""
@@ -239,7 +201,7 @@ class JudgeKit:
     def __init__(self) -> None:
         self.kin = FetchKinematics()
         self._envs: dict[str, FetchJointEnv] = {}
-        self._stock: dict[str, Any] = {}
+        self._stock: dict[str, StockJudge] = {}
 
     def judge(self, ep: Episode, judges: Iterable[str] = JUDGES) -> list[ReplayResult]:
         """Replay ``ep`` with each of ``judges`` (``ardemo``, ``gymnasium``), in that order."""
@@ -251,8 +213,6 @@ class JudgeKit:
                 out.append(replay_episode(ep, env=env, kinematics=self.kin))
             elif j == "gymnasium":
                 if ep.task not in self._stock:
-                    from .stock import StockJudge
-
                     self._stock[ep.task] = StockJudge(ep.task, kinematics=self.kin)
                 out.append(judge_episode(ep, judge=self._stock[ep.task], kinematics=self.kin))
             else:
@@ -267,105 +227,6 @@ class JudgeKit:
             s.close()
         self._envs.clear()
         self._stock.clear()
-
-
-_WORKER_KIT: dict[int, JudgeKit] = {}
-"""pid -> the JudgeKit of a worker process (jobs run many items per worker; building the sims
-costs more than judging one episode). Never used in the process that starts a job."""
-
-
-def worker_judge_kit() -> JudgeKit:
-    """This worker process's :class:`JudgeKit` (made once per process)."""
-    kit = _WORKER_KIT.get(os.getpid())
-    if kit is None:
-        kit = _WORKER_KIT[os.getpid()] = JudgeKit()
-    return kit
-
-
-@dataclass(frozen=True)
-class ReplayJob:
-    """One item of ``replay_dataset`` over an executor: replay the episode ``eid`` of the dataset
-    at ``dataset`` with ``judges`` (and render its video into ``video_dir``). Picklable."""
-
-    dataset: str
-    judges: tuple[str, ...]
-    video_dir: str | None = None
-
-    def __call__(self, eid: str, kit: JudgeKit | None = None, ds: Any = None) -> list[ReplayResult]:
-        from ..dataset.worker import dataset_in_worker
-
-        ep = (ds or dataset_in_worker(self.dataset)).load(eid)
-        results = (kit or worker_judge_kit()).judge(ep, self.judges)
-        if self.video_dir is not None:
-            from .video import render_episode_video
-
-            render_episode_video(ep, Path(self.video_dir) / f"{ep.id}.mp4")
-        return results
-
-
-@dataclass
-class ReplayFailure:
-    """An episode that could not be replayed (its error, one sentence); the job went on."""
-
-    episode: str
-    error: str
-
-
-def replay_dataset(
-    ds: Any,
-    judge: str = "both",
-    video_dir: str | os.PathLike[str] | None = None,
-    progress: Callable[[int], None] | None = None,
-    ids: Iterable[str] | None = None,
-    task: str | None = None,
-    executor: Any = None,
-    failures: list[ReplayFailure] | None = None,
-) -> list[ReplayResult]:
-    """Replay every episode of a dataset (or ``ids``, or those of ``task``) with ``judge``
-    (``ardemo``, ``gymnasium`` or ``both``); optionally write one MP4 per episode to
-    ``video_dir`` (``<episode id>.mp4``). ``progress`` is called with 1 after each episode.
-
-    ``executor``: an ``ardemo.run`` executor to fan the episodes out on (None: this process).
-    ``failures``: a list that collects the episodes that could not be replayed while the job
-    goes on; without it the first such episode raises (an ``ArdemoError``).
-
-    Results come in episode order, ours before the stock env's for each episode.
-    """
-    judges = JUDGES if judge == "both" else (judge,)
-    for j in judges:
-        if j not in JUDGES:
-            raise ArdemoError(f"unknown judge {judge!r}; use ardemo, gymnasium or both.")
-    ds = _open_dataset(ds)
-    episode_ids = list(ids) if ids is not None else list(ds.ids(task=task))
-    job = ReplayJob(str(ds.path), tuple(judges), None if video_dir is None else str(video_dir))
-    results: list[ReplayResult] = []
-    lost: list[ReplayFailure] = []
-    if executor is None:
-        kit = JudgeKit()
-        try:
-            for eid in episode_ids:
-                try:
-                    results.extend(job(eid, kit=kit, ds=ds))
-                except ArdemoError as e:
-                    if failures is None:
-                        raise
-                    lost.append(ReplayFailure(eid, str(e)))
-                if progress is not None:
-                    progress(1)
-        finally:
-            kit.close()
-    else:
-        outcomes = executor.map(job, episode_ids, progress=None if progress is None else (lambda done, total: progress(1)))
-        for o in outcomes:
-            if o.ok:
-                results.extend(o.value)
-            else:
-                lost.append(ReplayFailure(o.item, o.error))
-        if lost and failures is None:
-            raise ArdemoError(f"episode {lost[0].episode} could not be replayed: {lost[0].error}")
-    if failures is not None:
-        failures.extend(lost)
-    return results
 
 
 def summarize(results: Iterable[ReplayResult]) -> list[dict[str, Any]]:

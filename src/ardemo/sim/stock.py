@@ -24,7 +24,7 @@ How an episode is converted (see docs/replay.md):
       the end (an air goal's released block falls; see :mod:`ardemo.sim.criteria`);
     * reach3: each waypoint is a FetchReach goal in turn: the goal is set at the start of its
       segment and ``info["is_success"]`` (grip within 5 cm) is read at the arrival step (the
-      ordered closest approach of the path, :func:`~ardemo.sim.replay.waypoint_arrivals`); the
+      ordered closest approach of the path, :func:`~ardemo.sim.criteria.waypoint_arrivals`); the
       episode succeeds when all three do.
 
 Importing ``gymnasium_robotics`` prints an unrelated notice about the Adroit envs on stderr and
@@ -49,6 +49,7 @@ from ..dataset.schema import Episode
 from ..errors import ArdemoError
 from ..robot.fetch import BASE_POS_IN_STOCK_WORLD
 from ..robot.kinematics import FetchKinematics
+from .criteria import goal_on_table, waypoint_arrivals
 from .scene import check_task
 
 STOCK_ENV_IDS: dict[str, str] = {"reach3": "FetchReach-v4", "push": "FetchPush-v4", "pick_place": "FetchPickAndPlace-v4"}
@@ -191,8 +192,6 @@ class StockJudge:
             path: the grip path (N,3) in the base frame; None = FK of ``ep.joints``.
             arrivals: reach3: sample index of the arrival at each waypoint; None = computed.
         """
-        from .replay import waypoint_arrivals
-
         if ep.task != self.task:
             raise ArdemoError(f"episode {ep.id} is a {ep.task} episode, not {self.task}.")
         if len(ep) < 2:
@@ -259,8 +258,6 @@ class StockJudge:
         success = bool(info["is_success"])
         if self.task == "pick_place" and release is not None and not closed[-1]:
             # judged at the release (see ardemo.sim.criteria); for a goal on the table also at the end
-            from .criteria import goal_on_table
-
             on_table = goal_on_table(np.asarray(ep.scene["goal_pos"]))
             success = release[0] and (success or not on_table)
             final = final if on_table else release[1]
