@@ -29,13 +29,15 @@ answer is the closest feasible grip position, the orientation as good as it can 
 phase with the orientation weight ``PRIORITY_WEIGHT`` when no seed converged, comparing answers
 by position error first (ties within 10 um by orientation error, ties within 1e-4 rad by the
 distance from home, then by seed order, so the choice cannot flip on a rounding difference).
-:meth:`FetchIK.track` puts the position first always: its orientation weight is
-``stream_orientation_cost`` (default ``PRIORITY_WEIGHT``, 0.003 m/rad: a radian of orientation
-counts like 3 mm), so a stretched arm points at the hand, and when the hand comes back after
-spinning faster than the wrist can follow, the grip point is on the target at once and the
-orientation catches up. (With 0.5 the arm drifted away following the orientation and came back
-late; with a weight that changed with the error the answer flipped between two compromises
-from frame to frame.) The posture weight is scaled with the orientation weight.
+:meth:`FetchIK.track` uses the pose weight of ``solve`` while it tracks, so that a hand moving
+faster than the arm keeps the gripper's orientation and the arm lags in position (a tilted
+gripper pushes a block off its line; with the position first, 2 of 10 synthetic pushes failed).
+From the moment the target leaves the arm's reach sphere until the pose is met again and settled
+(a quarter of the tolerances, no joint at its velocity limit), it puts the position first
+(orientation weight ``stream_orientation_cost``, default ``PRIORITY_WEIGHT``, 0.003 m/rad: a
+radian counts like 3 mm): the stretched arm points at the hand, and when the hand comes back
+after spinning faster than the wrist can follow, the grip point is on the target at once and the
+orientation catches up. The posture weight is scaled with the orientation weight.
 
 Continuous joints. ``upperarm_roll``, ``forearm_roll`` and ``wrist_roll`` have no position limit
 on the real Fetch; unbounded, they wound up on out-of-reach stretches (32.9 rad was seen), and a
@@ -196,8 +198,9 @@ class FetchIK:
         restarts: extra seeds :meth:`solve` tries when the first does not converge.
         solver: QP backend for constrained steps (``daqp`` directly; another name via qpsolvers).
         options: the model (torso height, fingers).
-        stream_orientation_cost: the orientation weight of :meth:`track` (position first, see
-            the module notes; at most ``orientation_cost``).
+        stream_orientation_cost: the orientation weight of :meth:`track` while it recovers from
+            a target beyond reach (position first, see the module notes; at most
+            ``orientation_cost``).
     """
 
     def __init__(
@@ -266,6 +269,7 @@ class FetchIK:
         self._last: NDArray[np.float64] | None = None
         self._lam = LAMBDA0
         self._t = 0.0  # stream time (s)
+        self._recovering = False  # the target left the reach sphere and the pose is not met again yet
         self._stuck_ref: tuple[float, float] | None = None  # (time, objective) while missing the target
         self._retry_at = -math.inf
         self._retry_target: tuple[NDArray[np.float64], NDArray[np.float64] | None] | None = None
@@ -487,6 +491,7 @@ class FetchIK:
         self._last = None if joints is None else np.clip(np.asarray(joints, dtype=np.float64), self.kin.lower, self.kin.upper)
         self._lam = LAMBDA0
         self._t = 0.0
+        self._recovering = False
         self._stuck_ref = None
         self._retry_at = -math.inf
         self._retry_target = None
@@ -562,7 +567,11 @@ class FetchIK:
         reach = self.vmax * min(dt, MAX_STEP_DT)
         lo_b, hi_b = self._bounds(q_prev)
         lo, hi = np.maximum(lo_b, q_prev - reach), np.minimum(hi_b, q_prev + reach)
-        w = self.stream_orientation_cost
+        # position first from when the target leaves the reach sphere until the pose is met
+        # again; otherwise the pose weight of solve (see the module notes)
+        if float(np.linalg.norm(self._tpos - self._reach_c)) > self._reach_r:
+            self._recovering = True
+        w = self.stream_orientation_cost if self._recovering else self.orientation_cost
         iters = 0
         if self._dest is not None:  # on the way to a globally chosen solution
             wd = self.orientation_cost
@@ -590,6 +599,8 @@ class FetchIK:
                 ev = self._eval(np.minimum(np.maximum(dest.q, lo), hi), w)
                 limited = True
         self._last = ev.q
+        if ev.done and not limited:  # met and settled: the pose weight cannot pull it off now
+            self._recovering = False
         return self._result(ev, iters, velocity_limited=limited and not self._converged(ev))
 
 
