@@ -134,19 +134,18 @@ def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, e
 
 
 def all_jobs(grid_seeds=SEEDS) -> list[tuple[str, str, str, int, int]]:
-    """In priority order (a run cut short still has a full comparison): seed 0 of the whole
-    variant grid, then the curve for seed 0, then seeds 1 and 2 of the grid, then of the curve."""
-    def grid(seed):
-        return [(v, t, p, seed, N_DEMOS) for v in ("paper", "raw", "every-k", "awe") for p in POLICIES for t in TASKS]
+    """In priority order, so that a run cut short still holds whole comparisons: for seed 0 the
+    four variants with bc-chunk, then with bc, then the curve; then seeds 1 and 2 likewise."""
+    def grid(seed, policy):
+        return [(v, t, policy, seed, N_DEMOS) for v in ("paper", "raw", "every-k", "awe") for t in TASKS]
 
-    def curve(seed):
-        return [("paper", t, p, seed, n) for n in CURVE if n != N_DEMOS for p in POLICIES for t in TASKS]
+    def curve(seed, policy):
+        return [("paper", t, policy, seed, n) for n in CURVE if n != N_DEMOS for t in TASKS]
 
-    jobs = grid(grid_seeds[0]) + curve(grid_seeds[0])
-    for seed in grid_seeds[1:]:
-        jobs += grid(seed)
-    for seed in grid_seeds[1:]:
-        jobs += curve(seed)
+    jobs = []
+    for seed in grid_seeds:
+        jobs += grid(seed, "bc-chunk") + grid(seed, "bc")
+        jobs += curve(seed, "bc-chunk") + curve(seed, "bc")
     return jobs
 
 
@@ -160,7 +159,17 @@ def _stats(vals: list[float]) -> str:
     return f"{100 * np.mean(vals):.0f} % ({100 * min(vals):.0f}-{100 * max(vals):.0f}, n={len(vals)})"
 
 
-def report(out: Path, plots: Path | None) -> None:
+def _markdown(table) -> str:
+    """A rich Table as a Markdown table (for docs/learning.md)."""
+    head = [str(c.header) for c in table.columns]
+    cols = [list(c.cells) for c in table.columns]
+    lines = [f"**{table.title}**", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for i in range(len(cols[0]) if cols else 0):
+        lines.append("| " + " | ".join(str(c[i]) for c in cols) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def report(out: Path, plots: Path | None, markdown: Path | None = None) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -210,6 +219,9 @@ def report(out: Path, plots: Path | None) -> None:
                            f"{np.median([r['eval_s'] for r in rs]):.1f}", f"{np.mean([np.mean([x['steps'] for x in r['rows']]) for r in rs]):.0f}")
     console.print(t3)
     console.print(f"{len(res)} jobs done of {len(all_jobs())}")
+    if markdown is not None:
+        markdown.write_text("\n".join(_markdown(t) for t in (table, t2, t3)) + f"\n{len(res)} of {len(all_jobs())} jobs done.\n")
+        console.print(f"markdown tables: {markdown}")
     if plots is not None and res:
         _plots(res, plots)
 
@@ -237,9 +249,9 @@ def _plots(res: list[dict], folder: Path) -> None:
         ax.set_title(task)
         ax.set_ylim(0, 105)
         ax.axhline(90 if task != "pick_place" else 80, color="k", ls=":", lw=0.8)
-    axes[0].set_ylabel(f"success % ({EVAL_EPISODES} scenes; bars: mean, whiskers: min-max of seeds)")
+    axes[0].set_ylabel(f"success % ({EVAL_EPISODES} fresh scenes)")
     axes[0].legend(loc="lower left", fontsize=8)
-    fig.suptitle(f"BC from {N_DEMOS} synthetic AR demonstrations per task: raw vs processed")
+    fig.suptitle(f"BC from {N_DEMOS} synthetic AR demonstrations per task (bars: mean over seeds, whiskers: min-max; dotted: goal)")
     fig.tight_layout()
     fig.savefig(folder / "il_variants.png", dpi=120)
     plt.close(fig)
@@ -280,6 +292,7 @@ def main() -> None:
     ap.add_argument("--data-only", action="store_true", help="prepare datasets and learning data, train nothing")
     ap.add_argument("--only", default="", help="comma list of job-key substrings to run (e.g. paper-reach3)")
     ap.add_argument("--plots", type=Path, default=Path(__file__).resolve().parents[1] / "docs" / "img")
+    ap.add_argument("--markdown", type=Path, default=None, help="also write the tables as Markdown here")
     args = ap.parse_args()
     out = args.out
     if not args.report_only:
@@ -303,7 +316,7 @@ def main() -> None:
                     r = f.result()
                     print(f"[{k}/{len(jobs)} {time.perf_counter() - t0:.0f} s] {r['key']}: success {100 * r['success']:.0f} %, "
                           f"train {r['train_s']:.1f} s, eval {r['eval_s']:.1f} s", flush=True)
-    report(out, args.plots)
+    report(out, args.plots, args.markdown)
 
 
 if __name__ == "__main__":

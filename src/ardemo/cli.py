@@ -639,10 +639,10 @@ def train(
     for d in report.drops:
         console.print(f"dropped {d.id} ({d.task}): {d.reason}", markup=False, highlight=False)
     table = Table(title=f"trained {policy if config is None else 'as configured'} → {report.run}")
-    for col in ("task", "demos", "samples", "epochs", "loss first → last", "train s"):
+    for col in ("task", "demos", "samples", "epochs", "loss first → last", "train s (cpu s)"):
         table.add_column(col, justify="left" if col == "task" else "right")
     for r in report.tasks:
-        table.add_row(r.task, str(r.episodes), str(r.samples), str(r.epochs), f"{r.first_loss:.4f} → {r.final_loss:.4f}", f"{r.seconds:.1f}")
+        table.add_row(r.task, str(r.episodes), str(r.samples), str(r.epochs), f"{r.first_loss:.4f} → {r.final_loss:.4f}", f"{r.seconds:.1f} ({r.cpu_seconds:.1f})")
     console.print(table)
     console.print(f"learning data built by replay in {report.build_seconds:.1f} s; run written to {report.run} "
                   f"({', '.join(p.name for p in report.files)})")

@@ -98,6 +98,8 @@ class TaskReport:
     final_loss: float
     seconds: float
     losses: list[float] = field(default_factory=list)
+    cpu_seconds: float = 0.0
+    """CPU time of the training loop (this process): comparable on a loaded machine, unlike ``seconds``."""
 
 
 @dataclass
@@ -208,7 +210,7 @@ def train_policy(
 
     threads = torch.get_num_threads()
     torch.set_num_threads(train.threads)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         torch.manual_seed(train.seed)
         gen = torch.Generator().manual_seed(train.seed)
@@ -241,7 +243,7 @@ def train_policy(
                 progress(task, epoch + 1, train.epochs, losses[-1])
     finally:
         torch.set_num_threads(threads)
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     ckpt = {
         "format": RUN_FORMAT, "task": task, "spec": spec.to_dict(), "policy": policy.to_dict(), "train": asdict(train),
         "norm": norm.to_dict(), "state_dict": net.state_dict(), "max_steps": int(max(len(e) for e in episodes)),
@@ -249,7 +251,7 @@ def train_policy(
         "episodes": [e.id for e in episodes],
     }
     report = TaskReport(task=task, episodes=len(episodes), samples=m, epochs=train.epochs, first_loss=losses[0],
-                        final_loss=losses[-1], seconds=seconds, losses=losses)
+                        final_loss=losses[-1], seconds=seconds, losses=losses, cpu_seconds=cpu)
     return ckpt, report
 
 
