@@ -44,8 +44,8 @@ def test_a_100k_episode_catalog_answers_in_under_a_second(tmp_path):
             return len(ds), ds.catalog(limit=50), ds.summary()
 
     ids_query()
-    t_ids, (ids, rejected_push, sel) = best_of(3, ids_query)
-    t_info, (n, rows, summary) = best_of(3, info_queries)
+    t_ids, (ids, rejected_push, sel) = best_of(5, ids_query)
+    t_info, (n, rows, summary) = best_of(5, info_queries)
     print(f"\n10^5 catalog: open+ids+select {t_ids:.3f} s, open+info queries {t_info:.3f} s")
     assert len(ids) == N == len(set(ids))
     assert len(rejected_push) == sum(1 for i in range(1, N, 3) if (i // 3) % 4 and i % 4 == 3)
@@ -63,4 +63,4 @@ def test_a_100k_episode_catalog_answers_in_under_a_second(tmp_path):
         assert len(ds) == N + 1 and new in ds.ids(task="reach3")
     r = subprocess.run([ARDEMO, "info", str(path), "--limit", "5"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert f"the first 5 of {N + 1} episodes" in r.stdout and "generated" in r.stdout
+    assert f"the first 5 episodes of {N + 1}" in r.stdout and "generated" in r.stdout

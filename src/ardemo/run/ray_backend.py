@@ -36,6 +36,10 @@ RAY_ENV = {"RAY_AUTH_MODE": "disabled", "RAY_USAGE_STATS_ENABLED": "0", "RAY_DIS
 
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
+START_ATTEMPTS = 2
+"""Tries to start a local Ray: Ray gives its raylet a fixed 30 s to register, which an overloaded
+machine can miss once."""
+
 OBJECT_STORE_BYTES = 200 * 1024**2
 """Object store of a local Ray: the jobs pass small items and results, not arrays."""
 
@@ -153,17 +157,22 @@ class RayExecutor(Executor):
         ray = _import_ray(loopback=True)
         if ray.is_initialized():
             raise RunError("Ray is already initialized in this process; close the other executor first")
-        temp_dir = tempfile.mkdtemp(prefix="ardemo-ray-")
-        before = set(_descendants(os.getpid()))
-        try:
-            info = ray.init(
-                num_cpus=num_cpus, include_dashboard=False, _node_ip_address="127.0.0.1", _temp_dir=temp_dir,
-                object_store_memory=OBJECT_STORE_BYTES, log_to_driver=False, logging_level="WARNING", namespace="ardemo", job_config=_job_config(ray),
-            )
-        except Exception as e:  # noqa: BLE001 - any start failure is one sentence
-            _stop_tree({p: s for p, s in _descendants(os.getpid()).items() if p not in before})
-            shutil.rmtree(temp_dir, ignore_errors=True)
-            raise RunError(f"could not start a local Ray: {e}") from None
+        for attempt in range(START_ATTEMPTS):
+            temp_dir = tempfile.mkdtemp(prefix="ardemo-ray-")
+            before = set(_descendants(os.getpid()))
+            try:
+                info = ray.init(
+                    num_cpus=num_cpus, include_dashboard=False, _node_ip_address="127.0.0.1", _temp_dir=temp_dir,
+                    object_store_memory=OBJECT_STORE_BYTES, log_to_driver=False, logging_level="WARNING", namespace="ardemo", job_config=_job_config(ray),
+                )
+                break
+            except Exception as e:  # noqa: BLE001 - any start failure is one sentence
+                if ray.is_initialized():
+                    ray.shutdown()
+                _stop_tree({p: s for p, s in _descendants(os.getpid()).items() if p not in before})
+                shutil.rmtree(temp_dir, ignore_errors=True)
+                if attempt + 1 == START_ATTEMPTS:
+                    raise RunError(f"could not start a local Ray: {e}") from None
         tree = {p: s for p, s in _descendants(os.getpid()).items() if p not in before}
         address = str(info.address_info.get("gcs_address") or info.address_info.get("address"))
         return cls(ray, num_cpus, address, True, temp_dir, tree)
