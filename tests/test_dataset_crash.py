@@ -267,5 +267,5 @@ def test_sigkill_during_writes_never_exposes_a_half_written_final_file(tmp_path:
                 assert k == finished + 1 and n <= 400 and (got.meta.complete is False or n == 400)
             assert got.hand.tobytes() == want_block["hand"][:n].tobytes()
             assert got.time.tobytes() == want.time[:n].tobytes()
-        assert all(not p.name.startswith(".") for p in (path / "episodes").iterdir())  # temp files cleaned
+        assert [p.name for p in (path / "episodes").iterdir() if p.name.startswith(".")] == []  # temp files cleaned
         assert sorted(d.ids()) == sorted(p.stem for p in (path / "episodes").iterdir())

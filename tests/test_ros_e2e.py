@@ -117,8 +117,12 @@ CLIENT = textwrap.dedent("""
     from ardemo.ros.client import FetchClient
     from ardemo.ros.plan import Segment
     c = FetchClient(name="ardemo_test_client")
+    from ardemo.ros.limits import position_limits
     q = c.wait_for_joints()
-    seg = Segment(np.array([0.5]), q[None, :] + 0.05, np.zeros((1, 7)))
+    lo, hi = position_limits()
+    mid = np.where(np.isfinite(lo) & np.isfinite(hi), (lo + hi) / 2, 0.0)
+    # 0.05 rad towards the middle of each joint's range: earlier tests may leave the arm near a limit
+    seg = Segment(np.array([0.5]), (q + np.where(q > mid, -0.05, 0.05))[None, :], np.zeros((1, 7)))
     out = []
     for names in (sys.argv[1].split(","), None):
         goal = c.trajectory_goal(seg)
@@ -143,7 +147,7 @@ def test_a_goal_with_wrong_joint_names_gets_invalid_joints(ros, names):
     assert proc.returncode == 0, proc.stderr
     bad, good = json.loads(proc.stdout.strip().splitlines()[-1])
     assert bad["state"] == 4 and bad["code"] == -2  # ABORTED, INVALID_JOINTS
-    assert good["state"] == 3 and good["code"] == 0  # the same goal with the right names succeeds
+    assert good["state"] == 3 and good["code"] == 0, good  # the same goal with the right names succeeds
 
 
 def test_an_episode_offset_by_two_pi_is_unwrapped_and_replays(processed, ros, tmp_path):

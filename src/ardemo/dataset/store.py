@@ -430,7 +430,11 @@ class Dataset:
             fd = _try_lock(i)
             if fd is not None:
                 try:
-                    if _time.time() - i.stat().st_mtime > _STALE_INIT_S:
+                    # A writer killed between publishing its journal (a hard link of the stub) and
+                    # unlinking the stub leaves both; the lock shows it is dead, so the stub goes now.
+                    eid = i.name[1 : -len(INIT_SUFFIX)]
+                    published = journal_path(d, eid).exists() or final_path(d, eid).exists()
+                    if published or _time.time() - i.stat().st_mtime > _STALE_INIT_S:
                         i.unlink(missing_ok=True)
                 except FileNotFoundError:
                     pass
