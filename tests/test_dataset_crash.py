@@ -6,6 +6,7 @@ in both the child and this test), so the parent can check what was read back bit
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -269,3 +270,24 @@ def test_sigkill_during_writes_never_exposes_a_half_written_final_file(tmp_path:
             assert got.time.tobytes() == want.time[:n].tobytes()
         assert [p.name for p in (path / "episodes").iterdir() if p.name.startswith(".")] == []  # temp files cleaned
         assert sorted(d.ids()) == sorted(p.stem for p in (path / "episodes").iterdir())
+
+
+def test_a_writer_killed_between_publishing_its_journal_and_removing_the_stub_leaves_no_stub(tmp_path: Path) -> None:
+    """The journal is published as a hard link of ``.<id>.journal.init`` and the stub unlinked
+    after: a SIGKILL between the two leaves both. Recovery must not keep the dead stub for 60 s."""
+    script = tmp_path / "child.py"
+    script.write_text(CHILD)
+    path = tmp_path / "data"
+    child = Child(script, str(path), "1", "paced")
+    child.wait_for("BEGUN")
+    time.sleep(0.3)
+    child.kill()
+    episodes = path / "episodes"
+    journal = next(p for p in episodes.iterdir() if p.name.endswith(".journal"))
+    stub = journal.with_name(journal.name + ".init")
+    os.link(journal, stub)  # the state of a writer killed right after os.link(init, journal)
+    with Dataset.open(path) as d:
+        assert d.problems == []
+        eid = journal.name[1 : -len(".journal")]
+        assert eid in d.ids() and d.load(eid).meta.complete is False
+    assert [p.name for p in episodes.iterdir() if p.name.startswith(".")] == []
