@@ -93,7 +93,9 @@ def test_generate_dataset_validates_everything_and_keeps_the_rejected(source, tm
         strict = generate_dataset(src, out, 1, task="reach3", seed=9, max_dtw=1e-9)
         (r,) = strict.results
         assert not r.valid and "DTW" in r.reason
-        assert out.catalog()[-1].verdict == "rejected" and "DTW" in out.load(r.id).meta.verdict_reason
+        # by id: catalog order is (created, id), and created has one-second resolution
+        assert {row.id: row for row in out.catalog()}[r.id].verdict == "rejected"
+        assert "DTW" in out.load(r.id).meta.verdict_reason
         assert len(out) == 7
 
 
