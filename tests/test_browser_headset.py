@@ -49,6 +49,22 @@ def _press(h: HeadsetDriver, button: str, closed_offset: np.ndarray) -> None:
     h.settle(3)
 
 
+_ARRIVED = (
+    "(() => { const f = window.__ardemo.lastFeedback;"
+    " if (!f || !f.achieved || !f.target) return false;"
+    " const a = f.achieved.position, t = f.target.position;"
+    " return Math.hypot(a[0] - t[0], a[1] - t[1], a[2] - t[2]) < 0.002; })()"
+)
+"""JS: the last reply's FK (achieved) is within 2 mm of its target."""
+
+
+def _dwell(h, frames: int = 12) -> None:
+    """Let the new hand pose reach the server, wait for the arm to arrive there, then stay."""
+    h.settle(3)
+    h.wait(_ARRIVED, timeout=30)
+    h.settle(frames)
+
+
 def test_headset_page_records_the_hand_path(server, browser, tmp_path):
     h = HeadsetDriver(new_context(browser), server.info.headset_url)
     h.wait_ready()
@@ -78,18 +94,19 @@ def test_headset_page_records_the_hand_path(server, browser, tmp_path):
 
     # The known path: P0 (open) -> P1 = P0 + DX (open, then pinched) -> P2 = P1 + DY (open),
     # tracking lost for a moment at P2.
-    # Dwells in frames, long enough in wall time at the page's full frame rate (~60 fps): the arm
-    # comes from the button at the Fetch's joint velocity limits (the IK's dt is the frames' t).
+    # Each dwell waits until the arm has arrived (it travels at the Fetch's joint velocity limits,
+    # and the IK's dt is the frames' t, so a count of frames is too short at a high frame rate or
+    # on a busy machine), then stays a few frames so that several samples sit at the waypoint.
     h.set_hand(tuple(P0))
-    h.settle(60)
+    _dwell(h)
     h.set_hand(tuple(P0 + DX))
-    h.settle(36)
+    _dwell(h)
     h.pinch(1.0)
     h.settle(8)
     h.pinch(0.0)
     h.settle(3)
     h.set_hand(tuple(P0 + DX + DY))
-    h.settle(36)
+    _dwell(h)
     h.set_tracked(False)
     h.settle(6)
     assert h.js("window.__ardemo.tracked") is False
