@@ -4,8 +4,8 @@
 // session WebSocket the headsets use (client kind "console"); the episode list is fetched from
 // GET /api/episodes whenever the server says it changed.
 import * as THREE from 'three';
-import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
-import { COLORS, Session, VirtualGripper, apiUrl, lights, loadTwin, sceneMarkers, setTwinJoints, tintTwin } from './common.js';
+import { COLORS, Session, VirtualGripper, apiUrl, loadTwin, sceneMarkers, setTwinJoints, tintTwin } from './common.js';
+import { baseFrameView } from './view3d.js';
 
 const $ = (id) => document.getElementById(id);
 const con = {
@@ -28,17 +28,7 @@ const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDraw
 renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x1e2328);
-const camera = new THREE.PerspectiveCamera(50, 1, 0.02, 30);
-camera.up.set(0, 0, 1); // the robot base frame is z up
-camera.position.set(1.9, -1.3, 1.4);
-const controls = new OrbitControls(camera, canvas);
-controls.target.set(0.45, 0, 0.55);
-controls.update();
-lights(scene);
-const grid = new THREE.GridHelper(3, 30, 0x556677, 0x334455);
-grid.rotation.x = Math.PI / 2;
-scene.add(grid);
-scene.add(new THREE.AxesHelper(0.3));
+const { camera, controls } = baseFrameView(scene, canvas, [0.45, 0, 0.55]);
 
 const handDots = new THREE.InstancedMesh(new THREE.SphereGeometry(0.007, 8, 6), new THREE.MeshBasicMaterial({ color: 0xffffff }), 25);
 handDots.visible = false;

@@ -9,8 +9,8 @@
 // in the robot base frame, z up, metres; joints in rad; quaternions x, y, z, w; null = unknown),
 // POST /api/review/episodes/<id>/verdict. window.__episode exposes the page state for tests.
 import * as THREE from 'three';
-import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
-import { VirtualGripper, apiUrl, lights, loadTwin, query, sceneMarkers, setTwinJoints, twinJoints } from './common.js';
+import { VirtualGripper, apiUrl, loadTwin, query, sceneMarkers, setTwinJoints, twinJoints } from './common.js';
+import { baseFrameView } from './view3d.js';
 
 const $ = (id) => document.getElementById(id);
 const KEY_COLORS = { turn_dense: 0xd62728, grasp: 0x2ca02c, release: 0xff7f0e, endpoint: 0x1f3fff };
@@ -37,17 +37,7 @@ const renderer = new THREE.WebGLRenderer({ canvas: $('view'), antialias: true, p
 renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x1e2328);
-const camera = new THREE.PerspectiveCamera(50, 1, 0.02, 30);
-camera.up.set(0, 0, 1);
-camera.position.set(1.9, -1.3, 1.4);
-const controls = new OrbitControls(camera, $('view'));
-controls.target.set(0.5, 0, 0.5);
-controls.update();
-lights(scene);
-const grid = new THREE.GridHelper(3, 30, 0x556677, 0x334455);
-grid.rotation.x = Math.PI / 2;
-scene.add(grid);
-scene.add(new THREE.AxesHelper(0.3));
+const { camera, controls } = baseFrameView(scene, $('view'), [0.5, 0, 0.5]);
 const episodeGroup = new THREE.Group();
 scene.add(episodeGroup);
 const cursor = new THREE.Mesh(new THREE.SphereGeometry(0.012, 16, 12), new THREE.MeshBasicMaterial({ color: 0xffffff }));
