@@ -65,6 +65,14 @@ def _dwell(h, frames: int = 12) -> None:
     h.settle(frames)
 
 
+def _end_of_longest_run(mask: np.ndarray) -> int:
+    """Index of the last True in the longest run of consecutive Trues."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    starts, ends = edges[::2], edges[1::2]
+    k = int(np.argmax(ends - starts))
+    return int(ends[k] - 1)
+
+
 def test_headset_page_records_the_hand_path(server, browser, tmp_path):
     h = HeadsetDriver(new_context(browser), server.info.headset_url)
     h.wait_ready()
@@ -183,11 +191,13 @@ def test_headset_page_records_the_hand_path(server, browser, tmp_path):
     assert d1 == pytest.approx([0.0, 0.12, 0.0], abs=0.003)
     assert d2 == pytest.approx([0.0, 0.0, 0.10], abs=0.003)
     # the arm follows (at the Fetch's joint velocity limits): by the end of each dwell, FK of the
-    # recorded joints (the twin's joints) reaches the waypoint
+    # recorded joints (the twin's joints) reaches the waypoint. The dwell is the longest run of
+    # samples at a waypoint; a short later run (the hand back at P1 after the pinch, the arm still
+    # on its way back) is the arm in motion, not a dwell.
     kin = FetchKinematics()
     fk, _ = kin.fk_many(ep.joints)
     for name, mask in (("P0", at_p0), ("P1", at_p1), ("P2", at_p2)):
-        last = np.flatnonzero(mask)[-1]
+        last = _end_of_longest_run(mask)
         assert np.linalg.norm(fk[last] - ep.ee_pos[last]) < 0.005, name
         assert ep.ik_error[last] < 0.005
 
