@@ -38,6 +38,7 @@ N_DEMOS = 25
 CURVE = (5, 10, 25, 50)
 EVAL_EPISODES = 50
 EVAL_SEED = 1000
+VARIANTS_BY_PRIORITY = ("paper", "raw", "every-k", "awe")
 
 
 def prepare_datasets(out: Path, n_max: int) -> None:
@@ -134,18 +135,16 @@ def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, e
 
 
 def all_jobs(grid_seeds=SEEDS) -> list[tuple[str, str, str, int, int]]:
-    """In priority order, so that a run cut short still holds whole comparisons: for seed 0 the
-    four variants with bc-chunk, then with bc, then the curve; then seeds 1 and 2 likewise."""
-    def grid(seed, policy):
-        return [(v, t, policy, seed, N_DEMOS) for v in ("paper", "raw", "every-k", "awe") for t in TASKS]
-
-    def curve(seed, policy):
-        return [("paper", t, policy, seed, n) for n in CURVE if n != N_DEMOS for t in TASKS]
-
+    """In priority order, so that a run cut short still holds whole comparisons: the headline
+    rows first (paper, both policies, every seed), then raw (the baseline), every-K and AWE
+    likewise, then the learning curve (bc-chunk, then bc)."""
     jobs = []
-    for seed in grid_seeds:
-        jobs += grid(seed, "bc-chunk") + grid(seed, "bc")
-        jobs += curve(seed, "bc-chunk") + curve(seed, "bc")
+    for variant in VARIANTS_BY_PRIORITY:
+        for seed in grid_seeds:
+            jobs += [(variant, t, policy, seed, N_DEMOS) for policy in POLICIES[::-1] for t in TASKS]
+    for policy in POLICIES[::-1]:
+        for seed in grid_seeds:
+            jobs += [("paper", t, policy, seed, n) for n in CURVE if n != N_DEMOS for t in TASKS]
     return jobs
 
 
