@@ -158,6 +158,15 @@ def _stats(vals: list[float]) -> str:
     return f"{100 * np.mean(vals):.0f} % ({100 * min(vals):.0f}-{100 * max(vals):.0f}, n={len(vals)})"
 
 
+def _train_cpu_s(out: Path, key: str) -> float | None:
+    """CPU seconds of the training loop of one job (its run's train_log.json; None for runs
+    that predate the field). Unlike wall time it hardly depends on the machine's load."""
+    try:
+        return float(json.loads((out / "runs" / key / "train_log.json").read_text())[0]["cpu_seconds"])
+    except (OSError, ValueError, KeyError, IndexError):
+        return None
+
+
 def _markdown(table) -> str:
     """A rich Table as a Markdown table (for docs/learning.md)."""
     head = [str(c.header) for c in table.columns]
@@ -208,13 +217,15 @@ def report(out: Path, plots: Path | None, markdown: Path | None = None) -> None:
     console.print(t2)
 
     t3 = Table(title="cost per policy (this shared 2-core machine, one torch thread)")
-    for c in ("task", "policy", "samples (25 demos)", "train s (median)", "eval s / 50 episodes (median)", "mean steps"):
+    for c in ("task", "policy", "samples (25 demos)", "train s (median)", "train CPU s (median)", "eval s / 50 episodes (median)", "mean steps"):
         t3.add_column(c, justify="left" if c in ("task", "policy") else "right")
     for task in TASKS:
         for pol in POLICIES:
             rs = sel(grid, task=task, policy=pol)
             if rs:
+                cpu = [c for c in (_train_cpu_s(out, r["key"]) for r in rs) if c is not None]
                 t3.add_row(task, pol, f"{np.median([r['samples'] for r in rs]):.0f}", f"{np.median([r['train_step_s'] for r in rs]):.1f}",
+                           f"{np.median(cpu):.1f}" if cpu else "-",
                            f"{np.median([r['eval_s'] for r in rs]):.1f}", f"{np.mean([np.mean([x['steps'] for x in r['rows']]) for r in rs]):.0f}")
     console.print(t3)
     console.print(f"{len(res)} jobs done of {len(all_jobs())}")

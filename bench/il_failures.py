@@ -48,6 +48,9 @@ def trace(task: str, run: Path, n: int) -> list[dict]:
     from ardemo.sim import replay_episode
     from ardemo.sim.env import MAX_EPISODE_STEPS, FetchJointEnv
 
+    import torch
+
+    torch.set_num_threads(1)  # as ardemo eval's workers: the same arithmetic, so the same verdicts (and no thread contention)
     pol = load_policy(run, task)
     horizon = min(MAX_EPISODE_STEPS, int(np.ceil(HORIZON_FACTOR * pol.max_steps)))
     env = FetchJointEnv(task, control_dt=pol.spec.control_dt)
