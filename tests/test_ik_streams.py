@@ -60,7 +60,8 @@ def make_streams(n: int, seed: int = 0) -> dict:
     # after coming back: a pose near the one it left, reached at a quarter of the velocity limits
     # (minimum jerk peaks at 1.875x the mean), then held
     span = 0.25 * VMAX * (m_ / RATE) / 1.875
-    q1 = np.clip(q0 + rng.uniform(-1.0, 1.0, (n, 7)) * span, kin.lower, kin.upper)
+    box = FetchIK()  # reachable = inside the IK's box (the limits less LIMIT_MARGIN)
+    q1 = np.clip(q0 + rng.uniform(-1.0, 1.0, (n, 7)) * span, box.lower, box.upper)
     s = _smooth(np.arange(m_ + PHASES[5]) / m_)
     Q = q0[:, None] + (q1 - q0)[:, None] * s[None, :, None]
     P_move, R_move = kin.fk_many(Q.reshape(-1, 7))

@@ -56,6 +56,11 @@ VELOCITY_LIMITS: dict[str, float] = {
     "wrist_roll_joint": 2.268,
 }
 
+LIMIT_MARGIN = 0.02
+"""rad the IK keeps every revolute joint inside its URDF position limits. ``ardemo robot check``
+refuses a trajectory that comes within 0.01 rad of a limit (a real arm's controllers and safety
+stops sit there), so anything the capture records must stay farther inside."""
+
 TORSO_LIFT = 0.0
 """Torso lift (m) held during every episode: the height the stock gymnasium-robotics Fetch envs
 settle at (their reset leaves ``torso_lift_joint`` at about 0.001 m), so that the stock envs can

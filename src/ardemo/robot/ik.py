@@ -77,7 +77,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import IKTargetError
 from ..transforms import quat_normalize
-from .fetch import ARM_JOINTS, GRIP_SITE, HOME_JOINTS, VELOCITY_LIMITS, FetchModelOptions, mjcf_joint
+from .fetch import ARM_JOINTS, GRIP_SITE, HOME_JOINTS, LIMIT_MARGIN, VELOCITY_LIMITS, FetchModelOptions, mjcf_joint
 from .kinematics import FetchKinematics, Pose
 
 try:  # DAQP is mink's default QP solver and a dependency of mink (qpsolvers[daqp])
@@ -234,8 +234,9 @@ class FetchIK:
         self._site_id = m.site(GRIP_SITE).id
         self._home = np.asarray(HOME_JOINTS, dtype=np.float64).copy()
         self._roll = np.array([ARM_JOINTS.index(n) for n in CONTINUOUS_JOINTS], dtype=np.int64)
-        # the box: the real position limits, and HOME +- CONTINUOUS_RANGE on the roll joints
-        lo, hi = self.kin.lower.copy(), self.kin.upper.copy()
+        # the box: the real position limits less LIMIT_MARGIN (what a real arm may be sent), and
+        # HOME +- CONTINUOUS_RANGE on the roll joints
+        lo, hi = self.kin.lower + LIMIT_MARGIN, self.kin.upper - LIMIT_MARGIN
         lo[self._roll] = self._home[self._roll] - CONTINUOUS_RANGE
         hi[self._roll] = self._home[self._roll] + CONTINUOUS_RANGE
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
@@ -248,7 +249,7 @@ class FetchIK:
         pan, lift = (m.joint(mjcf_joint(n)).id for n in ("shoulder_pan_joint", "shoulder_lift_joint"))
         self._reach_c = np.array([self.data.xanchor[pan][0], self.data.xanchor[pan][1], self.data.xanchor[lift][2]])
         self._reach_r = float(np.linalg.norm(self.kin.fk(np.zeros(7)).pos - self._reach_c)) + POS_TOL
-        margin = 0.02  # FetchKinematics.at_limit's default margin (IKResult.at_limit)
+        margin = LIMIT_MARGIN + 1e-6  # IKResult.at_limit: at the box's edge (within 1e-6 rad)
         self._at_lo, self._at_hi = self.kin.lower + margin, self.kin.upper - margin
         self._jacp = np.zeros((3, m.nv))
         self._jacr = np.zeros((3, m.nv))
