@@ -3,7 +3,8 @@
 Each module-level stack is Debian's ``rosmaster`` on 127.0.0.1 at a free port with a private
 ROS_HOME (:class:`ardemo.ros.local.LocalRos`), and ``ardemo robot sim-fetch`` as a separate
 process; both are stopped by PID. Episodes come from ``ardemo synth`` + ``ardemo process``.
-The 20-per-task success statistics are ``bench/ros_replay_success.py`` (too slow for the suite).
+The success test replays 20 processed episodes per task (the issue's figure; sim-fetch runs
+faster than real time). ``bench/ros_replay_success.py`` compares it with the in-process replay.
 """
 
 from __future__ import annotations
@@ -29,19 +30,24 @@ from ardemo.ros.local import LocalRos
 
 ARDEMO = str(Path(sys.executable).with_name("ardemo"))
 TASKS = ("reach3", "push", "pick_place")
-N_PER_TASK = 2
-TIME_SCALE = "10"
+N_PER_TASK = 20
+TIME_SCALE = "0"  # as fast as the CPU allows: robot time is the sim's /clock
 
-pytestmark = pytest.mark.timeout(600)
+pytestmark = pytest.mark.timeout(1800)
 
 
 @pytest.fixture(scope="module")
 def processed(tmp_path_factory) -> Path:
+    """N_PER_TASK synthetic demonstrations per task (the three syntheses run side by side), processed."""
     root = tmp_path_factory.mktemp("ros_episodes")
-    for task in TASKS:
-        subprocess.run([ARDEMO, "synth", "--task", task, "--n", str(N_PER_TASK), "--out", str(root / "raw"), "--seed", "11"],
-                       check=True, capture_output=True, timeout=600)
-    subprocess.run([ARDEMO, "process", str(root / "raw"), "--out", str(root / "proc")], check=True, capture_output=True, timeout=600)
+    logs = {task: (root / f"synth-{task}.log").open("w") for task in TASKS}
+    procs = {task: subprocess.Popen([ARDEMO, "synth", "--task", task, "--n", str(N_PER_TASK), "--out", str(root / f"raw-{task}"), "--seed", "11"],
+                                    stdout=logs[task], stderr=subprocess.STDOUT) for task in TASKS}
+    for task, p in procs.items():
+        assert p.wait(timeout=900) == 0, (root / f"synth-{task}.log").read_text()
+        logs[task].close()
+    for task in TASKS:  # one processed dataset holding every task
+        subprocess.run([ARDEMO, "process", str(root / f"raw-{task}"), "--out", str(root / "proc")], check=True, capture_output=True, timeout=600)
     return root / "proc"
 
 
@@ -93,22 +99,26 @@ def test_action_types_have_the_real_ros1_md5_sums():
 
 
 def test_processed_episodes_succeed_in_sim_fetch(processed, ros, tmp_path):
+    """20 processed episodes per task: every one passes the safety check and its trajectory
+    SUCCEEDS in the controllers; task success in sim-fetch >= 95 % per task (the issue's figure)."""
     out = tmp_path / "replay.json"
-    proc = run([ARDEMO, "robot", "replay", str(processed), "--sim-scene", "--json", str(out)], ros.env, timeout=500)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    proc = run([ARDEMO, "robot", "replay", str(processed), "--sim-scene", "--json", str(out)], ros.env, timeout=1500)
     rows = json.loads(out.read_text())
     assert len(rows) == N_PER_TASK * len(TASKS)
+    errors = [f"{r['episode']}: {r['error']}" for r in rows if "error" in r]
+    assert errors == [] and proc.returncode == 0, errors or proc.stdout + proc.stderr  # no refusal, no failed goal
     for task in TASKS:
         rs = [r for r in rows if r["task"] == task]
         rate = sum(bool(r["success"]) for r in rs) / len(rs)
-        assert rate >= 0.95, (task, rs)
+        assert rate >= 0.95, (task, [r for r in rs if not r["success"]])
     for r in rows:
         assert r["arm_state"] == "SUCCEEDED" and r["error_code"] == 0 and r["final_error"] < L.GOAL_TOLERANCE
         if r["task"] == "pick_place":  # the grasp ends stalled on the block or reaches 0; the release opens fully
             close = [g for g in r["gripper"] if g["command"] == "close"]
             assert close and all(g["state"] == "SUCCEEDED" for g in close)
             assert r["gripper"][-1]["command"] == "open" and r["gripper"][-1]["reached_goal"] is True
-    assert "task success in sim-fetch: 6/6" in proc.stdout
+    n_ok = sum(bool(r["success"]) for r in rows)
+    assert f"task success in sim-fetch: {n_ok}/{len(rows)}" in proc.stdout
 
 
 CLIENT = textwrap.dedent("""
