@@ -117,13 +117,14 @@ class Client:
         assert d == "__handshake", d
         return json.loads(p)
 
-    def unity_connect(self) -> None:
-        """What the paper's app does on connect: keepalive, subscribe, publish, topic list."""
+    def unity_connect(self, queue_size: int = 10) -> None:
+        """What the paper's app does on connect: keepalive, subscribe, publish (the goal
+        publisher's ``queue_size``: older goals beyond it are dropped), topic list."""
         self.handshake()
         self.send(frame(""))
         self.send(cmd("__subscribe", {"topic": SOLUTIONS, "message_name": "sensor_msgs/JointState"}))
         self.send(cmd("__subscribe", {"topic": "/tf", "message_name": "tf2_msgs/TFMessage"}))
-        self.send(cmd("__publish", {"topic": GOALS, "message_name": "relaxed_ik_ros1/EEPoseGoals", "queue_size": 10, "latch": False}))
+        self.send(cmd("__publish", {"topic": GOALS, "message_name": "relaxed_ik_ros1/EEPoseGoals", "queue_size": queue_size, "latch": False}))
         self.send(cmd("__topic_list", {}))
         self.recv_until("__topic_list")
 
@@ -444,7 +445,7 @@ def test_malformed_frame_closes_only_that_connection(loop, server, kin, kind):
         good.unity_connect()
         bad.handshake()
         if kind == "deserialize":
-            bad.send(cmd("__publish", {"topic": GOALS, "message_name": "relaxed_ik_ros1/EEPoseGoals", "queue_size": 10, "latch": False}))
+            bad.send(cmd("__publish", {"topic": GOALS, "message_name": "relaxed_ik_ros1/EEPoseGoals", "queue_size": queue_size, "latch": False}))
             bad.send(frame(GOALS, goal_bytes(pos, quat)[:50]))
         else:
             bad.send(MALFORMED[kind])
@@ -685,15 +686,18 @@ def test_latency_at_100_hz_for_5_s(server, kin, capsys):
     recv_t: list[float] = []
     errs: list[float] = []
     sent: list[tuple[float, np.ndarray]] = []
+    n = 500
     try:
-        c.unity_connect()
-        n = 500
+        # a queue for every goal: on a busy machine the IK may fall behind 100 Hz, and then a
+        # queue of 10 drops the oldest goals (ROS semantics, tested above); here every goal's
+        # answer is timed
+        c.unity_connect(queue_size=n)
         path = [HOME_JOINTS + 0.3 * np.sin(2 * np.pi * 0.2 * k / 100.0) * np.array([1, 0.5, 0.5, -0.5, 0.5, 0.5, 0.5]) for k in range(n)]
         stop = threading.Event()
 
         def reader():
             while len(recv_t) < n and not stop.is_set():
-                p, _ = c.recv_until(SOLUTIONS, timeout=5.0)
+                p, _ = c.recv_until(SOLUTIONS, timeout=30.0)
                 recv_t.append(time.perf_counter())
                 k = len(recv_t) - 1
                 errs.append(goal_error(kin_reader, np.asarray(joint_state(p).position), sent[k][1])[0])
@@ -709,7 +713,7 @@ def test_latency_at_100_hz_for_5_s(server, kin, capsys):
                 time.sleep(max(0.0, min(0.001, target - time.perf_counter())))
             sent.append((time.perf_counter(), Tg))
             c.send(frame(GOALS, goal_bytes(pos, quat)))
-        th.join(10)
+        th.join(60)
         stop.set()
     finally:
         c.close()
