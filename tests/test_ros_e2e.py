@@ -98,7 +98,7 @@ def test_action_types_have_the_real_ros1_md5_sums():
     assert list(back.trajectory.joint_names) == list(L.JOINT_NAMES) and list(back.trajectory.points[0].positions) == [0.1] * 7
 
 
-def test_processed_episodes_succeed_in_sim_fetch(processed, ros, tmp_path):
+def test_processed_episodes_succeed_in_sim_fetch(processed, ros, tmp_path, capsys):
     """20 processed episodes per task: every one passes the safety check and its trajectory
     SUCCEEDS in the controllers; task success in sim-fetch >= 95 % per task (the issue's figure)."""
     out = tmp_path / "replay.json"
@@ -107,10 +107,14 @@ def test_processed_episodes_succeed_in_sim_fetch(processed, ros, tmp_path):
     assert len(rows) == N_PER_TASK * len(TASKS)
     errors = [f"{r['episode']}: {r['error']}" for r in rows if "error" in r]
     assert errors == [] and proc.returncode == 0, errors or proc.stdout + proc.stderr  # no refusal, no failed goal
+    rates = {}
     for task in TASKS:
         rs = [r for r in rows if r["task"] == task]
-        rate = sum(bool(r["success"]) for r in rs) / len(rs)
-        assert rate >= 0.95, (task, [r for r in rs if not r["success"]])
+        rates[task] = sum(bool(r["success"]) for r in rs) / len(rs)
+    with capsys.disabled():
+        print("\ntask success in sim-fetch over ROS: " + ", ".join(f"{t} {r:.0%} of {N_PER_TASK}" for t, r in rates.items()))
+    for task, rate in rates.items():
+        assert rate >= 0.95, (task, [r for r in rows if r["task"] == task and not r["success"]])
     for r in rows:
         assert r["arm_state"] == "SUCCEEDED" and r["error_code"] == 0 and r["final_error"] < L.GOAL_TOLERANCE
         if r["task"] == "pick_place":  # the grasp ends stalled on the block or reaches 0; the release opens fully
