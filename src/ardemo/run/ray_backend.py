@@ -44,6 +44,12 @@ OBJECT_STORE_BYTES = 200 * 1024**2
 """Object store of a local Ray: the jobs pass small items and results, not arrays."""
 
 
+LOCAL_ENV = {"RAY_worker_niceness": "0"}
+"""Set before a local Ray starts: its workers run at the priority of the process that started
+the job, like local worker processes (Ray's default renices workers to 15, which on a busy
+machine hands their CPU to everything else)."""
+
+
 LOOPBACK_ENV = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}
 """Makes Ray take 127.0.0.1 as this node's address (its single-machine mode; by default it
 replaces 127.0.0.1 with the machine's network address). Set for a local Ray and for joining one
@@ -157,6 +163,8 @@ class RayExecutor(Executor):
         ray = _import_ray(loopback=True)
         if ray.is_initialized():
             raise RunError("Ray is already initialized in this process; close the other executor first")
+        for k, v in LOCAL_ENV.items():
+            os.environ.setdefault(k, v)
         for attempt in range(START_ATTEMPTS):
             temp_dir = tempfile.mkdtemp(prefix="ardemo-ray-")
             before = set(_descendants(os.getpid()))
