@@ -285,6 +285,7 @@ class FetchIK:
         self._lam = LAMBDA0
         self._t = 0.0  # stream time (s)
         self._recovering = False  # the target left the reach sphere and the pose is not met again yet
+        self._priority = False  # the position first while the pose weight would give it up (see the notes)
         self._stuck_ref: tuple[float, float] | None = None  # (time, objective) while missing the target
         self._retry_at = -math.inf
         self._retry_target: tuple[NDArray[np.float64], NDArray[np.float64] | None] | None = None
@@ -507,6 +508,7 @@ class FetchIK:
         self._lam = LAMBDA0
         self._t = 0.0
         self._recovering = False
+        self._priority = False
         self._stuck_ref = None
         self._retry_at = -math.inf
         self._retry_target = None
@@ -555,15 +557,17 @@ class FetchIK:
         """The target is within the arm's reach sphere."""
         return float(np.linalg.norm(self._tpos - self._reach_c)) <= self._reach_r
 
-    def _position_priority(self, ev: _Eval, q_prev: NDArray[np.float64], w: float, lo: NDArray[np.float64], hi: NDArray[np.float64]) -> tuple[_Eval, int]:
+    def _position_priority(self, ev: _Eval, w: float, lo: NDArray[np.float64], hi: NDArray[np.float64]) -> tuple[_Eval, int, bool]:
         """A stream answer ``ev`` with the pose weight ``w`` that misses a target within reach by
-        more than ``PRIORITY_POS``, re-solved from ``q_prev`` within the same box with the
+        more than ``PRIORITY_POS``, re-solved from it within the same velocity box with the
         position first (weight ``stream_orientation_cost``); that answer replaces it if it meets
         the position within ``PRIORITY_POS`` (see the module notes). Returns the answer
-        (evaluated with ``w``) and the iterations used."""
+        (evaluated with ``w``), the iterations used and whether it was replaced."""
         wp = self.stream_orientation_cost
-        evp, n, _ = self._descend(self._eval(q_prev, wp), wp, lo, hi, self.stream_iterations, LAMBDA0)
-        return (self._eval(evp.q, w), n) if evp.pe <= PRIORITY_POS else (ev, n)
+        evp, n, _ = self._descend(self._eval(ev.q, wp), wp, lo, hi, self.stream_iterations, LAMBDA0)
+        if evp.pe <= PRIORITY_POS:
+            return self._eval(evp.q, w), n, True
+        return ev, n, False
 
     def _unwound_seeds(self, q: NDArray[np.float64]) -> list[NDArray[np.float64]]:
         """``q`` with every roll joint at its bound moved by 2 pi inwards (none if none is)."""
@@ -600,7 +604,7 @@ class FetchIK:
         # again; otherwise the pose weight of solve (see the module notes)
         if not self._in_reach():
             self._recovering = True
-        w = self.stream_orientation_cost if self._recovering else self.orientation_cost
+        w = self.stream_orientation_cost if self._recovering or self._priority else self.orientation_cost
         iters = 0
         if self._dest is not None:  # on the way to a globally chosen solution
             wd = self.orientation_cost
@@ -616,7 +620,7 @@ class FetchIK:
         ev, n, self._lam = self._descend(self._eval(q_prev, w), w, lo, hi, self.stream_iterations, self._lam)
         iters += n
         if ev.pe > PRIORITY_POS and w > self.stream_orientation_cost and self._in_reach():
-            ev, n = self._position_priority(ev, q_prev, w, lo, hi)
+            ev, n, self._priority = self._position_priority(ev, w, lo, hi)
             iters += n
         limited = bool(np.any(np.abs(ev.q - q_prev) >= reach * (1.0 - 1e-9)))
         if (ev.pe <= STUCK_POS and ev.re <= STUCK_ROT) or limited:  # nearly met, or at full speed: not stuck
@@ -633,6 +637,8 @@ class FetchIK:
         self._last = ev.q
         if ev.done and not limited:  # met and settled: the pose weight cannot pull it off now
             self._recovering = False
+        if not limited:  # slack in every joint: the pose weight can have the orientation back
+            self._priority = False
         return self._result(ev, iters, velocity_limited=limited and not self._converged(ev))
 
 
