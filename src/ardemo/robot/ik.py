@@ -41,14 +41,18 @@ orientation catches up. The posture weight is scaled with the orientation weight
 
 Position priority. Near the singularities of the stretched arm (elbow straight, wrist flex near
 zero) a pose path can need more joint speed on the arm's branch than the velocity limits give;
-the pose weight then trades position for orientation (before this rule, 62 of 2,000 recovering
-test streams drifted 1-5 mm off this way for over 0.5 s). So when a tracking answer with the pose
-weight misses a target within reach by more than ``PRIORITY_POS`` (0.5 mm), the frame is solved
-again from the same joints and within the same velocity box with the position first, and that
-answer is taken if it meets the position within ``PRIORITY_POS``: the orientation lags there
-until the arm can give it back. A hand that simply moves faster than the arm can follow is not
-affected (the position-first answer cannot meet it either), so the gripper keeps its orientation
-while the arm catches up, as pushes need.
+the pose weight then trades position for orientation (in ``tests/test_ik_streams.py`` that kept
+about 3 % of the streams 1-5 mm off for more than 0.5 s after they came back; on synthetic
+demonstrations it was most of the IK error's p99 of 9 mm). So a frame's iteration budget is split:
+when the first half with the pose weight misses a target within reach by more than
+``PRIORITY_POS`` (0.5 mm), the second half puts the position first (from that answer, in the
+same velocity box), and if that meets the position it is the answer and the following frames
+put the position first for as long as some joint moves at its velocity limit: the grip point
+stays on the target and the orientation lags until the arm has slack to give it back. If the
+position first does not meet the position either (a hand that simply moves faster than the arm
+can follow) the pose weight's answer stands: the gripper keeps its orientation while the arm
+catches up, as pushes need. A roll joint at its bound is left to the global choice below. The
+budget per frame is unchanged, so is the cost per frame.
 
 Continuous joints. ``upperarm_roll``, ``forearm_roll`` and ``wrist_roll`` have no position limit
 on the real Fetch; unbounded, they wound up on out-of-reach stretches (32.9 rad was seen), and a
@@ -107,9 +111,8 @@ CONTINUOUS_JOINTS = ("upperarm_roll_joint", "forearm_roll_joint", "wrist_roll_jo
 PRIORITY_WEIGHT = 0.003
 """m/rad: the orientation weight that puts the position first (solve's second phase, streams)."""
 PRIORITY_POS = 0.5 * POS_TOL
-"""m: a stream answer with the pose weight that misses the position by more than this is re-solved
-with the position first, and that answer is taken if it meets the position within this (see the
-module notes)."""
+"""m: a stream answer with the pose weight that misses a target within reach by more than this
+puts the position first from the next frame on (see the module notes)."""
 MAX_STEP_DT = 1.0
 """s: the longest frame interval the velocity limits are applied over (see the module notes)."""
 GLOBAL_RETRY_S = 0.25
@@ -558,17 +561,34 @@ class FetchIK:
         """The target is within the arm's reach sphere."""
         return float(np.linalg.norm(self._tpos - self._reach_c)) <= self._reach_r
 
-    def _position_priority(self, ev: _Eval, w: float, lo: NDArray[np.float64], hi: NDArray[np.float64]) -> tuple[_Eval, int, bool]:
-        """A stream answer ``ev`` with the pose weight ``w`` that misses a target within reach by
-        more than ``PRIORITY_POS``, re-solved from it within the same velocity box with the
-        position first (weight ``stream_orientation_cost``); that answer replaces it if it meets
-        the position within ``PRIORITY_POS`` (see the module notes). Returns the answer
-        (evaluated with ``w``), the iterations used and whether it was replaced."""
+    def _stream_descent(self, q_prev: NDArray[np.float64], w: float, lo: NDArray[np.float64], hi: NDArray[np.float64]) -> tuple[_Eval, int, float]:
+        """One frame's descent from ``q_prev`` within the velocity box, with the position priority
+        (see the module notes) in the same iteration budget: the first half of it with the weight
+        in force; then, if that answer misses a target within reach by more than ``PRIORITY_POS``,
+        the rest with the other weight (position first after the pose weight, the pose weight
+        after a position-first miss), else the rest with the same weight. Returns the answer,
+        the iterations used and the weight it was evaluated with."""
+        half = max(1, self.stream_iterations // 2)
+        rest = self.stream_iterations - half
+        ev, n, self._lam = self._descend(self._eval(q_prev, w), w, lo, hi, half, self._lam)
+        if ev.done or rest <= 0 or self._recovering or ev.pe <= PRIORITY_POS or not self._in_reach() or self._unwound_seeds(ev.q):
+            if self._priority and (ev.pe > PRIORITY_POS or self._unwound_seeds(ev.q)):
+                self._priority = False  # a roll joint at its bound: the global choice's case
+            if not ev.done and rest > 0 and n >= half:
+                ev, m, self._lam = self._descend(ev, w, lo, hi, rest, self._lam)
+                n += m
+            return ev, n, w
+        if self._priority:  # the position first misses too (the hand outpaces the arm): the pose weight
+            self._priority = False
+            w = self.orientation_cost
+            ev, m, self._lam = self._descend(self._eval(q_prev, w), w, lo, hi, rest, self._lam)
+            return ev, n + m, w
         wp = self.stream_orientation_cost
-        evp, n, _ = self._descend(self._eval(ev.q, wp), wp, lo, hi, self.stream_iterations, LAMBDA0)
-        if evp.pe <= PRIORITY_POS:
-            return self._eval(evp.q, w), n, True
-        return ev, n, False
+        evp, m, _ = self._descend(self._eval(ev.q, wp), wp, lo, hi, rest, LAMBDA0)
+        if evp.pe <= PRIORITY_POS:  # the pose weight gave up the position: put it first
+            self._priority = True
+            return evp, n + m, wp
+        return ev, n + m, w
 
     def _unwound_seeds(self, q: NDArray[np.float64]) -> list[NDArray[np.float64]]:
         """``q`` with every roll joint at its bound moved by 2 pi inwards (none if none is)."""
@@ -618,11 +638,8 @@ class FetchIK:
                 self._stuck_ref = None
                 return self._result(ev, iters, velocity_limited=self._dest is not None)
             self._dest = None  # the target left the reach of that branch: track locally
-        ev, n, self._lam = self._descend(self._eval(q_prev, w), w, lo, hi, self.stream_iterations, self._lam)
+        ev, n, w = self._stream_descent(q_prev, w, lo, hi)
         iters += n
-        if ev.pe > PRIORITY_POS and w > self.stream_orientation_cost and self._in_reach():
-            ev, n, self._priority = self._position_priority(ev, w, lo, hi)
-            iters += n
         limited = bool(np.any(np.abs(ev.q - q_prev) >= reach * (1.0 - 1e-9)))
         if (ev.pe <= STUCK_POS and ev.re <= STUCK_ROT) or limited:  # nearly met, or at full speed: not stuck
             self._stuck_ref = None
