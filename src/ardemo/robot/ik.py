@@ -643,7 +643,13 @@ class FetchIK:
         limited = bool(np.any(np.abs(ev.q - q_prev) >= reach * (1.0 - 1e-9)))
         if (ev.pe <= STUCK_POS and ev.re <= STUCK_ROT) or limited:  # nearly met, or at full speed: not stuck
             self._stuck_ref = None
-        elif self._stuck(ev) and self._may_search():
+        elif not self._stuck(ev):
+            pass
+        elif self._recovering and ev.pe <= POS_TOL and not self._unwound_seeds(ev.q):
+            # recovering with the position met: the pose weight takes the orientation on from here
+            # (a global choice would move the arm off the target through joint space for it)
+            self._recovering = False
+        elif self._may_search():
             dest = self._global(q_prev, self._unwound_seeds(ev.q))
             if dest is None:
                 self._retry_at = self._t + GLOBAL_RETRY_S
