@@ -149,8 +149,8 @@ def test_streams_that_leave_the_workspace_recover_within_half_a_second():
     assert not np.any(stats["bad_limits"])
     assert np.all(stats["roll_out"] <= 2 * np.pi + 1e-9)
     assert np.all(stats["max_step"] <= 1.0 + 1e-9)  # so no step above pi either
-    # back within 1 mm 0.5 s after the target is reachable again: 1994 of 2,000 seen (median
-    # 0.067 s, p99 0.433 s; before the position priority 96.6 %). The 6 others come back along
+    # back within 1 mm 0.5 s after the target is reachable again: 1995 of 2,000 seen (median
+    # 0.067 s, p99 0.433 s; before the position priority 96.55 %). The 5 others come back along
     # the pan or lift limit, or still catching up, and settle in 0.53-1.1 s; each could be
     # recovered in time from where the arm was (docs/ik.md; bench/ik_streams.py classifies them).
     assert np.median(settle) <= 0.1 and np.percentile(settle, 99) <= 0.5

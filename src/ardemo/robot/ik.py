@@ -72,7 +72,10 @@ moves there in joint space at its velocity limits (a wrist held at its bound unw
 a real arm would have to), the destination following the target frame by frame, and tracks
 locally from there. A target beyond the arm's reach sphere is not searched; after a search that
 found nothing the next waits ``GLOBAL_RETRY_S`` unless the target moved (2 cm or 10 degrees), and
-a search costs at most ``GLOBAL_ITERATIONS`` iterations per seed.
+a search costs at most ``GLOBAL_ITERATIONS`` iterations per seed. A recovering stream stuck with
+the position met (and no roll joint at its bound) does not search: it hands over to the pose
+weight, which takes the orientation on from where the arm is (a global choice would move the arm
+off the target through joint space for it).
 
 Streams (:meth:`FetchIK.track`) warm-start from the previous answer and keep every joint within
 its velocity limit over the frame interval (capped at ``MAX_STEP_DT``, so that no joint moves more
