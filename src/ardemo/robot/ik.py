@@ -39,6 +39,21 @@ radian counts like 3 mm): the stretched arm points at the hand, and when the han
 after spinning faster than the wrist can follow, the grip point is on the target at once and the
 orientation catches up. The posture weight is scaled with the orientation weight.
 
+Position priority. Near the singularities of the stretched arm (elbow straight, wrist flex near
+zero) a pose path can need more joint speed on the arm's branch than the velocity limits give;
+the pose weight then trades position for orientation (in ``tests/test_ik_streams.py`` that kept
+about 3 % of the streams 1-5 mm off for more than 0.5 s after they came back; on synthetic
+demonstrations it was most of the IK error's p99 of 9 mm). So a frame's iteration budget is split:
+when the first half with the pose weight misses a target within reach by more than
+``PRIORITY_POS`` (0.5 mm), the second half puts the position first (from that answer, in the
+same velocity box), and if that meets the position it is the answer and the following frames
+put the position first for as long as some joint moves at its velocity limit: the grip point
+stays on the target and the orientation lags until the arm has slack to give it back. If the
+position first does not meet the position either (a hand that simply moves faster than the arm
+can follow) the pose weight's answer stands: the gripper keeps its orientation while the arm
+catches up, as pushes need. A roll joint at its bound is left to the global choice below. The
+budget per frame is unchanged, so is the cost per frame.
+
 Continuous joints. ``upperarm_roll``, ``forearm_roll`` and ``wrist_roll`` have no position limit
 on the real Fetch; unbounded, they wound up on out-of-reach stretches (32.9 rad was seen), and a
 replay of such joints spins the real arm through every turn. Each is kept within
@@ -57,7 +72,10 @@ moves there in joint space at its velocity limits (a wrist held at its bound unw
 a real arm would have to), the destination following the target frame by frame, and tracks
 locally from there. A target beyond the arm's reach sphere is not searched; after a search that
 found nothing the next waits ``GLOBAL_RETRY_S`` unless the target moved (2 cm or 10 degrees), and
-a search costs at most ``GLOBAL_ITERATIONS`` iterations per seed.
+a search costs at most ``GLOBAL_ITERATIONS`` iterations per seed. A recovering stream stuck with
+the position met (and no roll joint at its bound) does not search: it hands over to the pose
+weight, which takes the orientation on from where the arm is (a global choice would move the arm
+off the target through joint space for it).
 
 Streams (:meth:`FetchIK.track`) warm-start from the previous answer and keep every joint within
 its velocity limit over the frame interval (capped at ``MAX_STEP_DT``, so that no joint moves more
@@ -95,6 +113,9 @@ CONTINUOUS_JOINTS = ("upperarm_roll_joint", "forearm_roll_joint", "wrist_roll_jo
 """The Fetch arm's continuous (roll) joints."""
 PRIORITY_WEIGHT = 0.003
 """m/rad: the orientation weight that puts the position first (solve's second phase, streams)."""
+PRIORITY_POS = 0.5 * POS_TOL
+"""m: a stream answer with the pose weight that misses a target within reach by more than this
+puts the position first from the next frame on (see the module notes)."""
 MAX_STEP_DT = 1.0
 """s: the longest frame interval the velocity limits are applied over (see the module notes)."""
 GLOBAL_RETRY_S = 0.25
@@ -271,6 +292,7 @@ class FetchIK:
         self._lam = LAMBDA0
         self._t = 0.0  # stream time (s)
         self._recovering = False  # the target left the reach sphere and the pose is not met again yet
+        self._priority = False  # the position first while the pose weight would give it up (see the notes)
         self._stuck_ref: tuple[float, float] | None = None  # (time, objective) while missing the target
         self._retry_at = -math.inf
         self._retry_target: tuple[NDArray[np.float64], NDArray[np.float64] | None] | None = None
@@ -493,6 +515,7 @@ class FetchIK:
         self._lam = LAMBDA0
         self._t = 0.0
         self._recovering = False
+        self._priority = False
         self._stuck_ref = None
         self._retry_at = -math.inf
         self._retry_target = None
@@ -526,7 +549,7 @@ class FetchIK:
     def _may_search(self) -> bool:
         """A global search could find something: the target is within the reach sphere, and
         either the retry time has come or the target moved since the last search that failed."""
-        if float(np.linalg.norm(self._tpos - self._reach_c)) > self._reach_r:
+        if not self._in_reach():
             return False
         if self._t >= self._retry_at or self._retry_target is None:
             return True
@@ -536,6 +559,39 @@ class FetchIK:
         if (quat is None) != (self._tquat is None):
             return True
         return quat is not None and self._tquat is not None and 2.0 * math.acos(min(1.0, abs(float(quat @ self._tquat)))) > np.deg2rad(10.0)
+
+    def _in_reach(self) -> bool:
+        """The target is within the arm's reach sphere."""
+        return float(np.linalg.norm(self._tpos - self._reach_c)) <= self._reach_r
+
+    def _stream_descent(self, q_prev: NDArray[np.float64], w: float, lo: NDArray[np.float64], hi: NDArray[np.float64]) -> tuple[_Eval, int, float]:
+        """One frame's descent from ``q_prev`` within the velocity box, with the position priority
+        (see the module notes) in the same iteration budget: the first half of it with the weight
+        in force; then, if that answer misses a target within reach by more than ``PRIORITY_POS``,
+        the rest with the other weight (position first after the pose weight, the pose weight
+        after a position-first miss), else the rest with the same weight. Returns the answer,
+        the iterations used and the weight it was evaluated with."""
+        half = max(1, self.stream_iterations // 2)
+        rest = self.stream_iterations - half
+        ev, n, self._lam = self._descend(self._eval(q_prev, w), w, lo, hi, half, self._lam)
+        if ev.done or rest <= 0 or self._recovering or ev.pe <= PRIORITY_POS or not self._in_reach() or self._unwound_seeds(ev.q):
+            if self._priority and (ev.pe > PRIORITY_POS or self._unwound_seeds(ev.q)):
+                self._priority = False  # a roll joint at its bound: the global choice's case
+            if not ev.done and rest > 0 and n >= half:
+                ev, m, self._lam = self._descend(ev, w, lo, hi, rest, self._lam)
+                n += m
+            return ev, n, w
+        if self._priority:  # the position first misses too (the hand outpaces the arm): the pose weight
+            self._priority = False
+            w = self.orientation_cost
+            ev, m, self._lam = self._descend(self._eval(q_prev, w), w, lo, hi, rest, self._lam)
+            return ev, n + m, w
+        wp = self.stream_orientation_cost
+        evp, m, _ = self._descend(self._eval(ev.q, wp), wp, lo, hi, rest, LAMBDA0)
+        if evp.pe <= PRIORITY_POS:  # the pose weight gave up the position: put it first
+            self._priority = True
+            return evp, n + m, wp
+        return ev, n + m, w
 
     def _unwound_seeds(self, q: NDArray[np.float64]) -> list[NDArray[np.float64]]:
         """``q`` with every roll joint at its bound moved by 2 pi inwards (none if none is)."""
@@ -570,9 +626,9 @@ class FetchIK:
         lo, hi = np.maximum(lo_b, q_prev - reach), np.minimum(hi_b, q_prev + reach)
         # position first from when the target leaves the reach sphere until the pose is met
         # again; otherwise the pose weight of solve (see the module notes)
-        if float(np.linalg.norm(self._tpos - self._reach_c)) > self._reach_r:
+        if not self._in_reach():
             self._recovering = True
-        w = self.stream_orientation_cost if self._recovering else self.orientation_cost
+        w = self.stream_orientation_cost if self._recovering or self._priority else self.orientation_cost
         iters = 0
         if self._dest is not None:  # on the way to a globally chosen solution
             wd = self.orientation_cost
@@ -585,12 +641,18 @@ class FetchIK:
                 self._stuck_ref = None
                 return self._result(ev, iters, velocity_limited=self._dest is not None)
             self._dest = None  # the target left the reach of that branch: track locally
-        ev, n, self._lam = self._descend(self._eval(q_prev, w), w, lo, hi, self.stream_iterations, self._lam)
+        ev, n, w = self._stream_descent(q_prev, w, lo, hi)
         iters += n
         limited = bool(np.any(np.abs(ev.q - q_prev) >= reach * (1.0 - 1e-9)))
         if (ev.pe <= STUCK_POS and ev.re <= STUCK_ROT) or limited:  # nearly met, or at full speed: not stuck
             self._stuck_ref = None
-        elif self._stuck(ev) and self._may_search():
+        elif not self._stuck(ev):
+            pass
+        elif self._recovering and ev.pe <= POS_TOL and not self._unwound_seeds(ev.q):
+            # recovering with the position met: the pose weight takes the orientation on from here
+            # (a global choice would move the arm off the target through joint space for it)
+            self._recovering = False
+        elif self._may_search():
             dest = self._global(q_prev, self._unwound_seeds(ev.q))
             if dest is None:
                 self._retry_at = self._t + GLOBAL_RETRY_S
@@ -602,6 +664,8 @@ class FetchIK:
         self._last = ev.q
         if ev.done and not limited:  # met and settled: the pose weight cannot pull it off now
             self._recovering = False
+        if not limited:  # slack in every joint: the pose weight can have the orientation back
+            self._priority = False
         return self._result(ev, iters, velocity_limited=limited and not self._converged(ev))
 
 
