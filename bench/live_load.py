@@ -30,6 +30,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import websockets
@@ -101,6 +102,47 @@ def frame_payloads(session: int, n: int) -> list[str]:
     return out
 
 
+FEEDBACK_PREFIX = '{"type":"feedback","seq":'
+
+
+def feedback_seq(raw: str) -> int | None:
+    """The ``seq`` of a feedback reply read off its first bytes (the server writes ``type`` and
+    ``seq`` first), None for any other message (then the client parses it as JSON): the client
+    reads ~1,000 replies a second and should cost what a headset's page costs, not the server's
+    cores (json.loads of a whole reply is most of a naive client's CPU)."""
+    if not raw.startswith(FEEDBACK_PREFIX):
+        return None
+    end = raw.find(",", len(FEEDBACK_PREFIX))
+    try:
+        return int(raw[len(FEEDBACK_PREFIX):end])
+    except ValueError:
+        return None
+
+
+def reply_server_ms(raw: str) -> float:
+    """The reply's ``server_ms`` (the server's own time for the frame), NaN when absent."""
+    i = raw.rfind('"server_ms":')
+    if i < 0:
+        return float("nan")
+    j = i + len('"server_ms":')
+    end = min((k for k in (raw.find(",", j), raw.find("}", j)) if k >= 0), default=len(raw))
+    try:
+        return float(raw[j:end])
+    except ValueError:
+        return float("nan")
+
+
+def run_client(main) -> Any:
+    """Run the load client on uvloop when installed (a cheaper event loop, as a real headset's
+    would be: the server should get the cores), else on asyncio's."""
+    try:
+        import uvloop
+    except ImportError:
+        return asyncio.run(main)
+    with asyncio.Runner(loop_factory=uvloop.new_event_loop) as runner:
+        return runner.run(main)
+
+
 def rss_mib(pid: int) -> float:
     """Resident memory (MiB) of a process and its descendants (the capture workers)."""
     total = 0.0
@@ -156,18 +198,23 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
                 except asyncio.TimeoutError:
                     return
                 now = time.perf_counter()
-                m = json.loads(raw)
-                if m["type"] == "feedback":
-                    t0 = sent.pop(m["seq"] - 60, None)
-                    if t0 is not None:
-                        lat.append(now - t0)
-                        server_ms.append(m.get("server_ms", float("nan")))
-                    for k in [k for k in sent if k < m["seq"] - 60]:  # answered out of order = lost
+                seq = feedback_seq(raw)
+                if seq is None:
+                    m = json.loads(raw)
+                    if m["type"] == "error":
+                        errors += 1
+                    if m["type"] != "feedback":
+                        continue
+                    seq = m["seq"]
+                t0 = sent.pop(seq - 60, None)
+                if t0 is not None:
+                    lat.append(now - t0)
+                    server_ms.append(reply_server_ms(raw))
+                if sent and min(sent) < seq - 60:  # answered out of order = lost
+                    for k in [k for k in sent if k < seq - 60]:
                         sent.pop(k)
-                    if done_sending.is_set() and not sent:
-                        return
-                elif m["type"] == "error":
-                    errors += 1
+                if done_sending.is_set() and not sent:
+                    return
 
         rx = asyncio.create_task(receiver())
         start_at = await start.ready()
@@ -247,7 +294,7 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         def on_start() -> None:
             marks.update(cpu0=cpu_seconds(proc.pid), wall0=time.perf_counter(), mine0=time.process_time(), psi0=cpu_pressure_us() or 0, rss0=rss_mib(proc.pid))
 
-        res = asyncio.run(load(url, sessions, seconds, record, max_in_flight, on_start))
+        res = run_client(load(url, sessions, seconds, record, max_in_flight, on_start))
         cpu1, wall1, mine1, psi1 = cpu_seconds(proc.pid), time.perf_counter(), time.process_time(), cpu_pressure_us()
         rss1 = rss_mib(proc.pid)
         cpu0, wall0, mine0, psi0 = marks["cpu0"], marks["wall0"], marks["mine0"], marks["psi0"]
@@ -283,7 +330,7 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
 def _row(r: dict) -> list[str]:
     return [
         str(r["sessions"]), str(r["offered"]), str(r["skipped"]), str(r["dropped"]), f"{r['p50']:.2f}", f"{r['p99']:.2f}", f"{r['max']:.1f}",
-        f"{r['server_cpu']:.0f}", f"{r['cpu_ms_per_frame']:.2f}", f"{r['rss_growth']:+.0f}", f"{r['cpu_stall']:.0f}",
+        f"{r['server_cpu']:.0f}", f"{r['cpu_ms_per_frame']:.2f}", f"{r['client_cpu']:.0f}", f"{r['rss_growth']:+.0f}", f"{r['cpu_stall']:.0f}",
     ]
 
 
@@ -305,7 +352,7 @@ def main() -> None:
     args = ap.parse_args()
     counts = [int(x) for x in args.sweep.split(",") if x.strip()] or [args.sessions]
     console = Console(width=200)
-    cols = ("sessions", "offered", "skipped", "unanswered", "p50 ms", "p99 ms", "max ms", "server CPU %", "CPU ms/frame", "RSS growth MiB", "CPU stall %")
+    cols = ("sessions", "offered", "skipped", "unanswered", "p50 ms", "p99 ms", "max ms", "server CPU %", "CPU ms/frame", "client CPU %", "RSS growth MiB", "CPU stall %")
     trees = [("this tree", None)] + ([("baseline", args.baseline_src)] if args.baseline_src else [])
     results: dict[str, list[dict]] = {name: [] for name, _ in trees}
     for n in counts:

@@ -95,6 +95,8 @@ class CaptureSession:
         record_hand: store the raw 25 joints in ``/hand`` when the source provides them.
         flush_interval_s: the longest time (s) a recorded sample waits in memory before it is in
             the take's fsynced journal (what a crash or SIGKILL can lose at most, plus one fsync).
+        live_view_interval_s: how often (s) the take's SWMR live view is updated (None: at every
+            flush; a live server with many takes updates it less often, see ``dataset/writer.py``).
     """
 
     def __init__(
@@ -110,6 +112,7 @@ class CaptureSession:
         ik: FetchIK | None = None,
         record_hand: bool = True,
         flush_interval_s: float = 1.0,
+        live_view_interval_s: float | None = None,
     ) -> None:
         self.task = task
         self.source = source
@@ -123,6 +126,7 @@ class CaptureSession:
         self.ik = ik if ik is not None else FetchIK()
         self.record_hand = record_hand
         self.flush_interval_s = float(flush_interval_s)
+        self.live_view_interval_s = live_view_interval_s
         self._lock = threading.RLock()
         self._take: _Take | None = None
         self._writer = None
@@ -287,7 +291,8 @@ class CaptureSession:
             self._take = _Take(episode_id)
             if self.dataset is not None:
                 self._writer = self.dataset.begin_episode(
-                    self._meta(episode_id), hand_joints=self._hand_joints, scene=self.scene or None, flush_interval_s=self.flush_interval_s
+                    self._meta(episode_id), hand_joints=self._hand_joints, scene=self.scene or None, flush_interval_s=self.flush_interval_s,
+                    live_view_interval_s=self.live_view_interval_s,
                 )
             return episode_id
 

@@ -185,11 +185,14 @@ class Dataset:
         scene: dict[str, Any] | None = None,
         *,
         flush_interval_s: float = 1.0,
+        live_view_interval_s: float | None = None,
     ) -> EpisodeWriter:
         """Start recording an episode; returns its writer (a row with complete=0 appears now).
 
         ``hand_joints``: J for a (N,J,7) ``/hand`` dataset, or None for none. ``scene``: /scene
         entries (robot base frame). ``flush_interval_s``: the longest time samples wait in memory.
+        ``live_view_interval_s``: how often the periodic flushes update the SWMR live view
+        (None: at every flush; see ``writer.py``).
         """
         self._check_usable()
         where = str(self.path)
@@ -207,6 +210,7 @@ class Dataset:
             self.episodes_dir, self._catalog, meta,
             hand_joints=None if hand_joints is None else int(hand_joints),
             scene=checked_scene, flush_interval_s=flush_interval_s, on_close=self._writers.discard,
+            live_view_interval_s=live_view_interval_s,
         )
         self._writers.add(w)
         return w

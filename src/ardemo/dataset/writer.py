@@ -33,6 +33,12 @@ written in cut order). A writer killed at any moment therefore loses at most abo
 (run by ``Dataset.open``) turns its journal into ``<id>.h5`` marked ``complete=False``.
 ``finalize()`` first appends an END record (with the ``complete`` it was asked for), so a writer
 killed while finalizing is recovered with every sample and the completeness it asked for.
+
+The live view costs most of a flush (~2.7 ms of CPU for nine resizes, writes and an HDF5 flush,
+against ~0.5 ms for the journal record): ``live_view_interval_s`` (default: the flush interval)
+lets the periodic flushes update it less often than the journal (a live server with many takes:
+journal every 0.4 s, live view every 2 s). ``flush()``, ``extend()`` and ``finalize()`` always
+bring it up to date.
 """
 
 from __future__ import annotations
@@ -119,11 +125,14 @@ class EpisodeWriter:
         scene: dict[str, np.ndarray] | None = None,
         flush_interval_s: float = 1.0,
         on_close: Callable[[EpisodeWriter], None] | None = None,
+        live_view_interval_s: float | None = None,
     ) -> None:
         self.id: str = meta.id
         self.meta = EpisodeMeta(**{**meta.__dict__})
         self.hand_joints = hand_joints
         self.flush_interval_s = float(flush_interval_s)
+        self.live_view_interval_s = self.flush_interval_s if live_view_interval_s is None else float(live_view_interval_s)
+        """s: the periodic flushes update the live view at most this often (the journal every time)."""
         self.live_view_error: str | None = None
         """Why the SWMR live view was dropped (recording goes on from the journal), or None."""
         self._dir = episodes_dir
@@ -143,6 +152,8 @@ class EpisodeWriter:
         # cut-off chunks waiting to be written, in order: (arrays, rows, buffer to reuse or None)
         self._pending: collections.deque[tuple[dict[str, np.ndarray], int, dict[str, np.ndarray] | None]] = collections.deque()
         self._free: list[dict[str, np.ndarray]] = []
+        self._live_behind: list[dict[str, np.ndarray]] = []  # chunks in the journal, not yet in the live view
+        self._live_at = _time.monotonic()  # when the live view was last written
         self._truth: dict[str, np.ndarray] = {}
         specs = dict(SAMPLE_ARRAYS)
         if hand_joints is not None:
@@ -489,10 +500,12 @@ class EpisodeWriter:
         self._cut_locked()
         self._drain()
 
-    def _drain(self) -> None:
+    def _drain(self, live_view_due: bool = True) -> None:
         """Write the queued chunks in order: one journal record and one fsync for all of them,
-        then the live view. A chunk leaves the queue once its record is in the journal; a failed
-        fsync is retried first thing by the next drain (the record is not written twice)."""
+        then the live view (with ``live_view_due=False``, the flusher's periodic drains, only once
+        ``live_view_interval_s`` has passed since its last update). A chunk leaves the queue once
+        its record is in the journal; a failed fsync is retried first thing by the next drain (the
+        record is not written twice)."""
         with self._io_lock:
             if self._needs_sync:
                 self._journal.sync()
@@ -506,13 +519,26 @@ class EpisodeWriter:
             self._journal.append(jr.KIND_SAMPLES, {"n": n}, arrays)  # on failure nothing is written
             self._n_flushed += n
             self._needs_sync = True
-            self._write_live_view(arrays, n)
+            if self._h5 is not None:
+                if k == 1:  # a view of a buffer that is reused below: the live view may need it later
+                    arrays = {name: a.copy() for name, a in arrays.items()} if not live_view_due else arrays
+                self._live_behind.append(arrays)
+                if live_view_due or _time.monotonic() - self._live_at >= self.live_view_interval_s:
+                    self._update_live_view()
             for _ in range(k):
                 _, _, buf = self._pending.popleft()
                 if buf is not None and len(self._free) < 2:
                     self._free.append(buf)
             self._journal.sync()
             self._needs_sync = False
+
+    def _update_live_view(self) -> None:
+        """Write the chunks the live view is behind by (holding _io_lock)."""
+        chunks, self._live_behind = self._live_behind, []
+        self._live_at = _time.monotonic()
+        if chunks:
+            arrays = chunks[0] if len(chunks) == 1 else {name: np.concatenate([c[name] for c in chunks]) for name in chunks[0]}
+            self._write_live_view(arrays, len(next(iter(arrays.values()))))
 
     def _write_live_view(self, arrays: dict[str, np.ndarray], n: int) -> None:
         if self._h5 is not None:
@@ -552,7 +578,7 @@ class EpisodeWriter:
                 if self._n_buf and wait <= 0:
                     self._cut_locked()
             try:
-                self._drain()
+                self._drain(live_view_due=False)
             except BaseException as e:  # kept queued; the next append/flush/finalize raises it
                 self._bg_error = e
                 self._stop.wait(min(self.flush_interval_s, 1.0))

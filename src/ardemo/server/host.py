@@ -46,7 +46,7 @@ WARN_IK_ERROR = 0.01
 """m: the headset shows a warning above this IK residual (the session's reason says why)."""
 MAX_CALIBRATION_TRANSLATION_M = P.MAX_POSITION_M
 """m: a calibration that puts the headset origin farther than this from the robot is refused."""
-INLINE_SESSIONS = 8
+INLINE_SESSIONS = 2
 """Automatic mode (``ik_processes=None``): up to this many sessions run in this process (a frame
 costs ~1-2 ms of CPU, so about 8 headsets at 60 Hz fill one core: that many held p99 < 20 ms in one
 process on a quiet 2-core machine); the next ones run in worker processes, one per core, started
@@ -144,6 +144,9 @@ class SessionHost:
         self.closed = False
         self._counter = 0
         self._last_trim = 0.0
+        self._opening_local = 0
+        """Sessions being built in this process (not yet registered): a burst of connections must
+        see each other, or every one of them counts zero local sessions and all stay here."""
 
     # -- helpers ---------------------------------------------------------------------------------
     def authorized(self, token: str | None) -> bool:
@@ -232,8 +235,9 @@ class SessionHost:
         t.add_done_callback(self._tasks.discard)
 
     def _local_sessions(self) -> int:
+        """Sessions in this process: registered clients' and those being opened."""
         clients = [*self.headsets.values(), *self.ros_clients.values()]
-        return sum(1 for c in clients if isinstance(c.session, LocalSession))
+        return self._opening_local + sum(1 for c in clients if isinstance(c.session, LocalSession))
 
     async def open_session(self, client_id: str, device: str, source: str = "webxr") -> Any:
         """A capture session for one client (a headset, a ROS-TCP connection, a synthetic source),
@@ -253,7 +257,12 @@ class SessionHost:
             from .workers import RemoteSession
 
             return await RemoteSession.open(self.workers, client_id, spec)
-        return await LocalSession.open(self.factory, spec, self.executor, inline=self.inline)
+        # counted from now on: the caller registers the client right after this returns
+        self._opening_local += 1
+        try:
+            return await LocalSession.open(self.factory, spec, self.executor, inline=self.inline)
+        finally:
+            self._opening_local -= 1
 
     async def close_session(self, session: Any) -> None:
         """Close a session (an open take is kept, marked incomplete) and return freed memory."""

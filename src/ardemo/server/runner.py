@@ -17,6 +17,7 @@ import socket
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import uvicorn
 
@@ -157,6 +158,18 @@ def _bind(host: str, port: int) -> socket.socket:
     return sock
 
 
+def run_event_loop(main: Any) -> Any:
+    """Run a coroutine to completion on uvloop where it is installed (libuv's event loop: each
+    WebSocket message and worker reply costs less of the event loop's core than on asyncio's own
+    loop), else on asyncio's."""
+    try:
+        import uvloop
+    except ImportError:  # pragma: no cover - uvloop is a dependency on Linux and macOS
+        return asyncio.run(main)
+    with asyncio.Runner(loop_factory=uvloop.new_event_loop) as runner:
+        return runner.run(main)
+
+
 class LiveServer:
     """One server process's worth of state, app, sockets and ROS-TCP endpoint.
 
@@ -293,7 +306,7 @@ class LiveServer:
 
     def serve_forever(self, on_ready: Callable[[ServerInfo], None] | None = None) -> ServeSummary:
         """Serve until Ctrl-C or SIGTERM; then finalize open takes and return the summary."""
-        asyncio.run(self._main(on_ready, install_signals=True))
+        run_event_loop(self._main(on_ready, install_signals=True))
         return self.summary
 
     # -- background thread (tests, bench) ----------------------------------------------------------
@@ -302,7 +315,7 @@ class LiveServer:
 
         def run() -> None:
             try:
-                asyncio.run(self._main(None, install_signals=False))
+                run_event_loop(self._main(None, install_signals=False))
             except BaseException as exc:  # noqa: BLE001 - reported to the starting thread
                 self._error = exc
                 self._ready.set()

@@ -48,6 +48,10 @@ LIVE_FLUSH_INTERVAL_S = 0.4
 the server loses at most this much of a take (plus one flush, a few ms); see docs/protocol.md.
 A flush costs CPU in the server process (~0.2 ms per frame more at 0.2 s than at the store's
 default 1 s, measured at 60 Hz): 0.4 s keeps the loss well under 1 s at about half that cost."""
+LIVE_VIEW_INTERVAL_S = 2.0
+"""s: live takes update their SWMR live view (``.h5.partial``) at most this often. The live view
+is most of a flush's cost (~2.7 ms of CPU against ~0.5 ms for the journal, ~0.1 ms per frame at
+0.4 s); the journal, which bounds what a crash loses, is still written every LIVE_FLUSH_INTERVAL_S."""
 
 
 @dataclass(frozen=True)
@@ -107,6 +111,7 @@ class SessionFactory:
             scene=spec.scene,
             ik=self._ik(),
             flush_interval_s=self.flush_interval_s,
+            live_view_interval_s=LIVE_VIEW_INTERVAL_S,
         )
 
     def release(self, session: CaptureSession) -> None:

@@ -269,8 +269,12 @@ class RemoteSession:
     @classmethod
     async def open(cls, workers: SessionWorkers, sid: str, spec: SessionSpec) -> "RemoteSession":
         w = workers.assign()
-        status = await workers.call(w, sid, "create", spec)
-        w.sessions.add(sid)
+        w.sessions.add(sid)  # before the await: a burst of connections spreads over the workers
+        try:
+            status = await workers.call(w, sid, "create", spec)
+        except BaseException:
+            w.sessions.discard(sid)
+            raise
         return cls(workers, w, sid, status)
 
     @property
