@@ -177,3 +177,39 @@ def test_automatic_mode_moves_sessions_beyond_inline_sessions_into_worker_proces
         assert LocalSession is not None
     finally:
         srv.stop(timeout=60)
+
+
+@pytest.mark.slow
+def test_a_burst_of_headsets_spreads_over_this_process_and_the_workers(tmp_path):
+    """Headsets that connect at the same moment (a lab starting a session) must not all land in
+    the event loop's process: each open counts the sessions still being opened, and the workers
+    share the rest evenly. Before, every one of a burst saw 0 local sessions and all stayed in one
+    process (the server used one core of two)."""
+    from ardemo.server.host import INLINE_SESSIONS
+
+    srv = LiveServer(ServeConfig(dataset=tmp_path / "ds", task="reach3", port=0, ros_tcp_port=None))  # automatic mode
+    srv.start()
+    st = srv.state
+    n = INLINE_SESSIONS + 4
+    try:
+
+        async def one(i):
+            ws = await websockets.connect(srv.info.ws_url, open_timeout=120)
+            assert (await hello(ws, f"burst{i}"))["type"] == "welcome"
+            return ws
+
+        async def main():
+            socks = await asyncio.gather(*(one(i) for i in range(n)))  # all at once
+            kinds = [type(c.session).__name__ for c in st.headsets.values()]
+            assert kinds.count("LocalSession") == INLINE_SESSIONS and kinds.count("RemoteSession") == n - INLINE_SESSIONS, kinds
+            per_worker = sorted(len(w.sessions) for w in st.workers.workers)
+            assert per_worker[-1] - per_worker[0] <= 1, per_worker  # balanced
+            for w in socks:
+                await w.send(json.dumps({"type": "frame", "seq": 0, "t": 0.0, "hand": {"tracked": True, "joints": rows(HOME)}}))
+                assert (await recv_type(w, "feedback"))["seq"] == 0
+            for w in socks:
+                await w.close()
+
+        asyncio.run(main())
+    finally:
+        srv.stop(timeout=60)

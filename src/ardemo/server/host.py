@@ -47,12 +47,14 @@ WARN_IK_ERROR = 0.01
 MAX_CALIBRATION_TRANSLATION_M = P.MAX_POSITION_M
 """m: a calibration that puts the headset origin farther than this from the robot is refused."""
 INLINE_SESSIONS = 2
-"""Automatic mode (``ik_processes=None``): up to this many sessions run in this process (a frame
-costs ~1-2 ms of CPU, so about 8 headsets at 60 Hz fill one core: that many held p99 < 20 ms in one
-process on a quiet 2-core machine); the next ones run in worker processes, one per core, started
-when the first session beyond it opens (it waits for them, a few seconds, once per server).
-Worker processes cost CPU of their own per frame (pickling, pipes; measured ~+0.3-0.9 ms on a
-contended machine), so they are used only where one process cannot keep up."""
+"""Automatic mode (``ik_processes=None``): up to this many sessions run in this process; the next
+ones run in worker processes, one per core, started when the first session beyond it opens (it
+waits for them, a few seconds, once per server), each new session in the least loaded worker.
+This process also does every connection's WebSocket and JSON work (~0.1 ms a frame), so it keeps
+few sessions of its own: with 16 headsets, 2 here and 7 in each of two workers balance the two
+cores. (8 inline sessions, the previous setting, left one core idle up to 8 headsets and, since a
+burst of connections all counted zero sessions here, kept a whole lab's burst in one process.)
+One or two headsets never start a worker."""
 WORKER_START_WAIT_S = 60.0
 """s a session beyond INLINE_SESSIONS waits for the workers to come up before it runs here."""
 TRIM_AFTER_S = 1.0

@@ -29,6 +29,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from ..capture.session import Feedback
 from ..errors import ArdemoError
 from .errors import CaptureFailed, ServerError, SessionLost
 from .sessions import SessionSpec, trim_memory
@@ -50,6 +53,25 @@ class SessionStatus:
 
 WorkerDied = SessionLost
 """A worker process exited; its sessions are gone (their takes are recovered as incomplete)."""
+
+
+def pack_feedback(fb: Feedback) -> tuple:
+    """A Feedback as one bytes of its 25 numbers plus its flags: ~5x cheaper to pickle and
+    unpickle than the dataclass with five arrays (~50 us a frame over both ends before)."""
+    nums = np.concatenate(([fb.t, fb.pinch, fb.pos_error, fb.rot_error], fb.joints, fb.target_pos, fb.target_quat, fb.achieved_pos, fb.achieved_quat))
+    return (nums.tobytes(), len(fb.joints), fb.gripper, fb.tracked, fb.reachable, fb.at_limit, fb.recording, fb.sample_index, fb.reason)
+
+
+def unpack_feedback(packed: tuple) -> Feedback:
+    """The Feedback :func:`pack_feedback` packed (its arrays are views of one float64 array)."""
+    raw, nj, gripper, tracked, reachable, at_limit, recording, sample_index, reason = packed
+    a = np.frombuffer(raw, dtype=np.float64).copy()
+    j = 4 + nj
+    return Feedback(
+        t=float(a[0]), pinch=float(a[1]), pos_error=float(a[2]), rot_error=float(a[3]),
+        joints=a[4:j], target_pos=a[j : j + 3], target_quat=a[j + 3 : j + 7], achieved_pos=a[j + 7 : j + 10], achieved_quat=a[j + 10 : j + 14],
+        gripper=gripper, tracked=tracked, reachable=reachable, at_limit=at_limit, recording=recording, sample_index=sample_index, reason=reason,
+    )
 
 
 def _status(session: Any) -> SessionStatus:
@@ -97,9 +119,9 @@ def worker_main(conn: Any, dataset: str) -> None:  # pragma: no cover - runs in 
                     # A step changes neither the take nor the calibration: no status comes back
                     # (pickling the Calibration cost ~0.1-0.3 ms a frame on both ends).
                     if op == "step":
-                        out = (guarded(s.step, args[0]), None)
+                        out = (pack_feedback(guarded(s.step, args[0])), None)
                     elif op == "step_ee":
-                        out = (guarded(s.step_ee, *args), None)
+                        out = (pack_feedback(guarded(s.step_ee, *args)), None)
                     elif op == "start":
                         out = (guarded(s.start_recording), _status(s))
                     elif op == "stop":
@@ -299,11 +321,11 @@ class RemoteSession:
             self._status = status
         return out
 
-    async def step(self, frame: Any) -> Any:
-        return await self._call("step", frame)
+    async def step(self, frame: Any) -> Feedback:
+        return unpack_feedback(await self._call("step", frame))
 
-    async def step_ee(self, t: float, pos: Any, quat: Any, gripper: int | None = None) -> Any:
-        return await self._call("step_ee", t, pos, quat, gripper, True)
+    async def step_ee(self, t: float, pos: Any, quat: Any, gripper: int | None = None) -> Feedback:
+        return unpack_feedback(await self._call("step_ee", t, pos, quat, gripper, True))
 
     async def start_recording(self) -> str:
         return await self._call("start")
