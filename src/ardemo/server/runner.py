@@ -25,6 +25,7 @@ from ..errors import ArdemoError
 from .app import create_app, missing_vendor_packages
 from .config import ServeConfig
 from .host import SessionHost
+from .sessions import freeze_heap
 from .tls import Certificate, ensure_certificate, local_addresses
 
 log = logging.getLogger("ardemo.server")
@@ -283,6 +284,7 @@ class LiveServer:
                 await self.ros.start()
                 self.state.ros_port = self.ros.port
             self.info = self._info()
+            freeze_heap()  # no full garbage collection rescans the set-up heap while serving
             serve_task = asyncio.create_task(server.serve(sockets=[self.sock]))
             while not server.started and not serve_task.done():
                 await asyncio.sleep(0.01)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import asyncio
 import ctypes
 import ctypes.util
+import gc
 import logging
 import threading
 from collections.abc import Callable
@@ -127,6 +128,16 @@ class SessionFactory:
     @property
     def idle(self) -> int:
         return len(self._idle)
+
+
+def freeze_heap() -> None:
+    """Move every object alive now (imported modules, MuJoCo models, the app) out of the cyclic
+    garbage collector's reach (``gc.freeze``): a full collection of a server process scans ~10^5
+    such objects, tens of milliseconds of a stalled event loop (measured 0.1-0.8 s on a loaded
+    2-core machine), a frame-latency spike far above the 20 ms p99 goal. Called once a process
+    is set up; objects created later are collected as usual."""
+    gc.collect()
+    gc.freeze()
 
 
 _libc: Any = None

@@ -34,7 +34,7 @@ import numpy as np
 from ..capture.session import Feedback
 from ..errors import ArdemoError
 from .errors import CaptureFailed, ServerError, SessionLost
-from .sessions import SessionSpec, trim_memory
+from .sessions import SessionSpec, freeze_heap, trim_memory
 
 log = logging.getLogger("ardemo.server")
 
@@ -99,6 +99,7 @@ def worker_main(conn: Any, dataset: str) -> None:  # pragma: no cover - runs in 
     ds = Dataset.open_or_create(Path(dataset))
     factory = SessionFactory(ds)
     sessions: dict[str, Any] = {}
+    freeze_heap()
     conn.send((READY, True, os.getpid()))
     try:
         while True:

@@ -95,20 +95,67 @@ export function loadTwin(url) {
     let meshesLoaded = false;
     const finish = () => {
       if (!robot || !meshesLoaded) return;
-      robot.traverse((o) => {
-        if (o.isMesh && !o.userData.baseColor) {
-          // Each mesh gets its own material so the twin can be tinted without touching others.
-          o.material = o.material.clone();
-          o.geometry = indexedGeometry(o.geometry);
-          o.userData.baseColor = o.material.color.clone();
-        }
-      });
+      mergeRigidParts(robot);
       resolve(robot);
     };
     manager.onLoad = () => { meshesLoaded = true; finish(); };
     manager.onError = (u) => reject(new Error(`cannot load ${u}`));
     loader.load(url, (r) => { robot = r; finish(); }, undefined, (err) => reject(err));
   });
+}
+
+// The twin's link meshes that move together (links joined by fixed joints) as one mesh each, hung
+// under the movable joint that carries them: the Fetch's 17 link meshes become 9 draw calls a view
+// (the base with torso and head, the seven arm links, the gripper with its fingers). Each part keeps
+// its colour as a vertex colour (userData.baseColors; tintTwin blends those). The link hierarchy
+// (joints, links, robot.links.grip) is unchanged, so poses and link positions read as before.
+export function mergeRigidParts(robot) {
+  robot.updateMatrixWorld(true);
+  const parts = new Map(); // movable joint (or the robot) -> meshes it carries rigidly
+  robot.traverse((o) => {
+    if (!o.isMesh) return;
+    let root = o.parent;
+    while (root !== robot && !(root.isURDFJoint && root.jointType !== 'fixed')) root = root.parent;
+    if (!parts.has(root)) parts.set(root, []);
+    parts.get(root).push(o);
+  });
+  const inv = new THREE.Matrix4();
+  const m = new THREE.Matrix4();
+  const normalM = new THREE.Matrix3();
+  for (const [root, meshes] of parts) {
+    inv.copy(root.matrixWorld).invert();
+    const positions = [], normals = [], colors = [], indices = [];
+    for (const mesh of meshes) {
+      const g = indexedGeometry(mesh.geometry);
+      m.multiplyMatrices(inv, mesh.matrixWorld);
+      normalM.getNormalMatrix(m);
+      const pos = g.getAttribute('position');
+      const nor = g.getAttribute('normal');
+      const offset = positions.length / 3;
+      const c = mesh.material.color;
+      const v = new THREE.Vector3();
+      for (let i = 0; i < pos.count; i++) {
+        v.fromBufferAttribute(pos, i).applyMatrix4(m);
+        positions.push(v.x, v.y, v.z);
+        v.fromBufferAttribute(nor, i).applyMatrix3(normalM).normalize();
+        normals.push(v.x, v.y, v.z);
+        colors.push(c.r, c.g, c.b);
+      }
+      const idx = g.index.array;
+      for (let i = 0; i < idx.length; i++) indices.push(idx[i] + offset);
+      g.dispose();
+      mesh.parent.remove(mesh);
+    }
+    const geometry = new THREE.BufferGeometry();
+    geometry.setAttribute('position', new THREE.Float32BufferAttribute(positions, 3));
+    geometry.setAttribute('normal', new THREE.Float32BufferAttribute(normals, 3));
+    geometry.setAttribute('color', new THREE.Float32BufferAttribute(colors, 3));
+    geometry.setIndex(indices);
+    const part = new THREE.Mesh(geometry, new THREE.MeshPhongMaterial({ vertexColors: true }));
+    part.name = `twin-part-${root === robot ? 'base' : root.name}`;
+    part.userData.baseColors = Float32Array.from(colors);
+    root.add(part);
+  }
 }
 
 // An STL mesh as three.js loads it (every triangle with its own 3 vertices) -> an indexed one
@@ -149,13 +196,20 @@ export function twinJoints(robot, names) {
   return names.map((n) => robot.joints[n].angle);
 }
 
-// Tint the twin: null restores its own colours.
+// Tint the twin: null restores its own colours (each part's colour blended 65 % towards ``color``).
 export function tintTwin(robot, color) {
   const c = color === null ? null : new THREE.Color(color);
   robot.traverse((o) => {
-    if (!o.isMesh || !o.userData.baseColor) return;
-    if (c === null) o.material.color.copy(o.userData.baseColor);
-    else o.material.color.copy(o.userData.baseColor).lerp(c, 0.65);
+    const base = o.isMesh ? o.userData.baseColors : null;
+    if (!base) return;
+    const attr = o.geometry.getAttribute('color');
+    const out = attr.array;
+    if (c === null) out.set(base);
+    else {
+      const rgb = [c.r, c.g, c.b];
+      for (let i = 0; i < base.length; i++) out[i] = base[i] + 0.65 * (rgb[i % 3] - base[i]);
+    }
+    attr.needsUpdate = true;
   });
 }
 
