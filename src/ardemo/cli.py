@@ -281,7 +281,7 @@ def serve(
     operator: str = typer.Option("", "--operator", help="operator name recorded with each take"),
     ros_allow: list[str] = typer.Option([], "--ros-allow", help="ROS-TCP client address or network allowed (repeat, or comma-separate); the list is exact: add localhost to keep loopback. Default: loopback only"),
     scene_seed: int = typer.Option(0, "--scene-seed", help="seed of the task scene (block, goal, waypoints) shown in the headset"),
-    ik_processes: int = typer.Option(-1, "--ik-processes", help="run the headsets' IK in this many worker processes; 0 = all in the server process; -1 (default) = automatic: beyond 2 headsets, one worker process per core"),
+    ik_processes: int = typer.Option(-1, "--ik-processes", help="run the headsets' IK in this many worker processes; 0 = all in the server process; -1 (default) = automatic: beyond 4 headsets, one worker process per core"),
 ) -> None:
     """Live AR capture: the headset page, the operator console and the ROS-TCP endpoint, one process (Ctrl-C stops)."""
     import numpy as np

@@ -63,8 +63,8 @@ class ServeConfig:
             Either way each session's frames are answered in order.
         ik_processes: P > 0 = every capture session lives in one of P worker processes (retarget +
             IK on P more cores, see ``server/workers.py``); 0 = all in this process; None
-            (default) = automatic: the first ``host.INLINE_SESSIONS`` (2) sessions in this process,
-            the others in one worker process per core, started when the 3rd session opens.
+            (default) = automatic: the first ``host.INLINE_SESSIONS`` (4) sessions in this process,
+            the others in one worker process per core, started when the 5th session opens.
         console_hz: rate of the operator console's live state updates.
         hello_timeout_s: a connection that sends no hello within this is closed (1008).
     """

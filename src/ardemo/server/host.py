@@ -46,15 +46,16 @@ WARN_IK_ERROR = 0.01
 """m: the headset shows a warning above this IK residual (the session's reason says why)."""
 MAX_CALIBRATION_TRANSLATION_M = P.MAX_POSITION_M
 """m: a calibration that puts the headset origin farther than this from the robot is refused."""
-INLINE_SESSIONS = 2
+INLINE_SESSIONS = 4
 """Automatic mode (``ik_processes=None``): up to this many sessions run in this process; the next
 ones run in worker processes, one per core, started when the first session beyond it opens (it
 waits for them, a few seconds, once per server), each new session in the least loaded worker.
-This process also does every connection's WebSocket and JSON work (~0.1 ms a frame), so it keeps
-few sessions of its own: with 16 headsets, 2 here and 7 in each of two workers balance the two
-cores. (8 inline sessions, the previous setting, left one core idle up to 8 headsets and, since a
-burst of connections all counted zero sessions here, kept a whole lab's burst in one process.)
-One or two headsets never start a worker."""
+This process also does every connection's WebSocket and JSON work (~0.1-0.2 ms a frame), so it
+keeps few sessions of its own: with 16 headsets, 4 here and 6 in each of two workers. A frame in
+a worker costs more CPU in all (pickling, two more socket writes and wake-ups: with 2 inline
+sessions 4 headsets cost 1.2x the CPU per frame of 4 inline, measured), so up to 4 headsets stay
+here. (8 inline sessions, the previous setting, left one core idle up to 8 headsets and, since a
+burst of connections all counted zero sessions here, kept a whole lab's burst in one process.)"""
 WORKER_START_WAIT_S = 60.0
 """s a session beyond INLINE_SESSIONS waits for the workers to come up before it runs here."""
 TRIM_AFTER_S = 1.0
