@@ -6,7 +6,9 @@ that each say hello, open a take (unless ``--no-record``) and offer one hand fra
 ``--seconds``, with the hand moving through the Fetch's reachable workspace. Like the headset page,
 a client keeps at most ``--max-in-flight`` (3) frames unanswered and skips a frame beyond that.
 Each reply is matched to its frame by ``seq``. Prints frames offered / sent / skipped /
-unanswered, the p50 / p99 / max frame -> reply latency and the CPU the server and clients used.
+unanswered, the p50 / p99 / max frame -> reply latency, the CPU the server and the client used, and
+the RSS of the server and its workers over the stream (sampled every 30 s; growth = end of the
+stream - start, before the takes are finalized).
 
 ``--baseline-src DIR`` runs the same sweep, in this process and the same conditions, against the
 server of another source tree (e.g. an export of ``main``: ``git archive main | tar -x -C DIR``)
@@ -28,6 +30,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -40,6 +43,7 @@ from rich.table import Table
 HZ = 60.0
 TARGET_P99_MS = 20.0
 MAX_IN_FLIGHT = 3
+RSS_EVERY_S = 30.0
 TICK = os.sysconf("SC_CLK_TCK")
 
 SERVER_CODE = """
@@ -232,6 +236,7 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
             sent[i] = time.perf_counter()
             await ws.send(msg)
         done_sending.set()
+        start.streamed()
         await rx
         if record:
             await ws.send(json.dumps({"type": "record", "action": "stop"}))
@@ -247,8 +252,8 @@ class Start:
     """Every session streams from one moment, once all have connected and warmed up (session
     construction, worker processes starting, the first IK solves are not measured)."""
 
-    def __init__(self, n: int, on_start=None) -> None:
-        self.n, self.waiting, self.on_start = n, 0, on_start
+    def __init__(self, n: int, on_start=None, on_streamed=None) -> None:
+        self.n, self.waiting, self.on_start, self.on_streamed = n, 0, on_start, on_streamed
         self.event = asyncio.Event()
         self.at = 0.0
 
@@ -263,10 +268,17 @@ class Start:
         await self.event.wait()
         return self.at
 
+    def streamed(self) -> None:
+        """The first session has sent its last frame (all stream for the same time from one
+        start): the end of the measured stream, before any take is stopped and finalized."""
+        if self.on_streamed is not None:
+            self.on_streamed()
+            self.on_streamed = None
 
-async def load(url: str, sessions: int, seconds: float, record: bool, max_in_flight: int, on_start=None) -> list[dict]:
+
+async def load(url: str, sessions: int, seconds: float, record: bool, max_in_flight: int, on_start=None, on_streamed=None) -> list[dict]:
     results = [dict() for _ in range(sessions)]
-    start = Start(sessions, on_start)
+    start = Start(sessions, on_start, on_streamed)
     await asyncio.gather(*(run_session(url, i, seconds, record, start, results[i], max_in_flight) for i in range(sessions)))
     return results
 
@@ -291,10 +303,30 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         url = f"ws://127.0.0.1:{port}/ws"
         marks: dict[str, float] = {}
 
+        rss_samples: list[float] = []
+        measuring = threading.Event()
+
+        def sample_rss() -> None:  # RSS of the server and its workers, every RSS_EVERY_S while streaming
+            if not measuring.wait(600.0):  # set when every session streams (on_start)
+                return
+            while measuring.is_set():
+                rss_samples.append(rss_mib(proc.pid))
+                stop_at = time.monotonic() + RSS_EVERY_S
+                while measuring.is_set() and time.monotonic() < stop_at:
+                    time.sleep(0.2)
+
+        sampler = threading.Thread(target=sample_rss, daemon=True)
+        sampler.start()
+
         def on_start() -> None:
             marks.update(cpu0=cpu_seconds(proc.pid), wall0=time.perf_counter(), mine0=time.process_time(), psi0=cpu_pressure_us() or 0, rss0=rss_mib(proc.pid))
+            measuring.set()
 
-        res = run_client(load(url, sessions, seconds, record, max_in_flight, on_start))
+        def on_streamed() -> None:  # RSS while every take is still open (finalizing takes reads them)
+            marks["rss_streamed"] = rss_mib(proc.pid)
+
+        res = run_client(load(url, sessions, seconds, record, max_in_flight, on_start, on_streamed))
+        measuring.clear()
         cpu1, wall1, mine1, psi1 = cpu_seconds(proc.pid), time.perf_counter(), time.process_time(), cpu_pressure_us()
         rss1 = rss_mib(proc.pid)
         cpu0, wall0, mine0, psi0 = marks["cpu0"], marks["wall0"], marks["mine0"], marks["psi0"]
@@ -311,7 +343,9 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         "offered": sum(r["offered"] for r in res),
         "sent": sum(r["sent"] for r in res),
         "skipped": sum(r["skipped"] for r in res),
-        "rss_growth": rss1 - marks["rss0"],
+        "rss_growth": marks["rss_streamed"] - marks["rss0"],
+        "rss": [marks["rss0"], *rss_samples[1:], marks["rss_streamed"]],
+        "rss_after_stop": rss1,
         "answered": sum(r["answered"] for r in res),
         "dropped": sum(r["dropped"] for r in res),
         "errors": sum(r["errors"] for r in res),
@@ -360,6 +394,10 @@ def main() -> None:
             results[name].append(one_run(n, args.seconds, not args.no_record, args.workers, args.switch_interval, args.processes, src, args.max_in_flight))
             r = results[name][-1]
             console.print(f"[dim]{name}: N={n} skipped {r['skipped']} p99 {r['p99']:.1f} ms CPU {r['cpu_ms_per_frame']:.2f} ms/frame stall {r['cpu_stall']:.0f} %[/dim]")
+            rss = r["rss"]
+            console.print(f"[dim]{name}: N={n} RSS of server + workers: {rss[0]:.0f} MiB at the start, {rss[-1]:.0f} MiB at the end of the stream, "
+                          f"{r['rss_after_stop']:.0f} MiB after the takes were finalized "
+                          f"(min {min(rss):.0f}, max {max(rss):.0f}; {len(rss)} samples, every {RSS_EVERY_S:g} s: {' '.join(f'{x:.0f}' for x in rss)})[/dim]")
     for name, _ in trees:
         table = Table(title=f"{name}: 60 Hz hand frames on loopback, {args.seconds:g} s per run, record={'no' if args.no_record else 'yes'}, {os.cpu_count()} CPUs")
         for col in (*cols, "holds"):
