@@ -445,7 +445,7 @@ def test_malformed_frame_closes_only_that_connection(loop, server, kin, kind):
         good.unity_connect()
         bad.handshake()
         if kind == "deserialize":
-            bad.send(cmd("__publish", {"topic": GOALS, "message_name": "relaxed_ik_ros1/EEPoseGoals", "queue_size": queue_size, "latch": False}))
+            bad.send(cmd("__publish", {"topic": GOALS, "message_name": "relaxed_ik_ros1/EEPoseGoals", "queue_size": 10, "latch": False}))
             bad.send(frame(GOALS, goal_bytes(pos, quat)[:50]))
         else:
             bad.send(MALFORMED[kind])
