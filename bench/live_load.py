@@ -6,7 +6,9 @@ that each say hello, open a take (unless ``--no-record``) and offer one hand fra
 ``--seconds``, with the hand moving through the Fetch's reachable workspace. Like the headset page,
 a client keeps at most ``--max-in-flight`` (3) frames unanswered and skips a frame beyond that.
 Each reply is matched to its frame by ``seq``. Prints frames offered / sent / skipped /
-unanswered, the p50 / p99 / max frame -> reply latency and the CPU the server and clients used.
+unanswered, the p50 / p99 / max frame -> reply latency, the CPU the server and the client used, and
+the RSS of the server and its workers over the stream (sampled every 30 s; growth = end of the
+stream - start, before the takes are finalized).
 
 ``--baseline-src DIR`` runs the same sweep, in this process and the same conditions, against the
 server of another source tree (e.g. an export of ``main``: ``git archive main | tar -x -C DIR``)
@@ -28,8 +30,10 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import websockets
@@ -39,6 +43,7 @@ from rich.table import Table
 HZ = 60.0
 TARGET_P99_MS = 20.0
 MAX_IN_FLIGHT = 3
+RSS_EVERY_S = 30.0
 TICK = os.sysconf("SC_CLK_TCK")
 
 SERVER_CODE = """
@@ -101,6 +106,47 @@ def frame_payloads(session: int, n: int) -> list[str]:
     return out
 
 
+FEEDBACK_PREFIX = '{"type":"feedback","seq":'
+
+
+def feedback_seq(raw: str) -> int | None:
+    """The ``seq`` of a feedback reply read off its first bytes (the server writes ``type`` and
+    ``seq`` first), None for any other message (then the client parses it as JSON): the client
+    reads ~1,000 replies a second and should cost what a headset's page costs, not the server's
+    cores (json.loads of a whole reply is most of a naive client's CPU)."""
+    if not raw.startswith(FEEDBACK_PREFIX):
+        return None
+    end = raw.find(",", len(FEEDBACK_PREFIX))
+    try:
+        return int(raw[len(FEEDBACK_PREFIX):end])
+    except ValueError:
+        return None
+
+
+def reply_server_ms(raw: str) -> float:
+    """The reply's ``server_ms`` (the server's own time for the frame), NaN when absent."""
+    i = raw.rfind('"server_ms":')
+    if i < 0:
+        return float("nan")
+    j = i + len('"server_ms":')
+    end = min((k for k in (raw.find(",", j), raw.find("}", j)) if k >= 0), default=len(raw))
+    try:
+        return float(raw[j:end])
+    except ValueError:
+        return float("nan")
+
+
+def run_client(main) -> Any:
+    """Run the load client on uvloop when installed (a cheaper event loop, as a real headset's
+    would be: the server should get the cores), else on asyncio's."""
+    try:
+        import uvloop
+    except ImportError:
+        return asyncio.run(main)
+    with asyncio.Runner(loop_factory=uvloop.new_event_loop) as runner:
+        return runner.run(main)
+
+
 def rss_mib(pid: int) -> float:
     """Resident memory (MiB) of a process and its descendants (the capture workers)."""
     total = 0.0
@@ -156,18 +202,23 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
                 except asyncio.TimeoutError:
                     return
                 now = time.perf_counter()
-                m = json.loads(raw)
-                if m["type"] == "feedback":
-                    t0 = sent.pop(m["seq"] - 60, None)
-                    if t0 is not None:
-                        lat.append(now - t0)
-                        server_ms.append(m.get("server_ms", float("nan")))
-                    for k in [k for k in sent if k < m["seq"] - 60]:  # answered out of order = lost
+                seq = feedback_seq(raw)
+                if seq is None:
+                    m = json.loads(raw)
+                    if m["type"] == "error":
+                        errors += 1
+                    if m["type"] != "feedback":
+                        continue
+                    seq = m["seq"]
+                t0 = sent.pop(seq - 60, None)
+                if t0 is not None:
+                    lat.append(now - t0)
+                    server_ms.append(reply_server_ms(raw))
+                if sent and min(sent) < seq - 60:  # answered out of order = lost
+                    for k in [k for k in sent if k < seq - 60]:
                         sent.pop(k)
-                    if done_sending.is_set() and not sent:
-                        return
-                elif m["type"] == "error":
-                    errors += 1
+                if done_sending.is_set() and not sent:
+                    return
 
         rx = asyncio.create_task(receiver())
         start_at = await start.ready()
@@ -185,6 +236,7 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
             sent[i] = time.perf_counter()
             await ws.send(msg)
         done_sending.set()
+        start.streamed()
         await rx
         if record:
             await ws.send(json.dumps({"type": "record", "action": "stop"}))
@@ -200,8 +252,8 @@ class Start:
     """Every session streams from one moment, once all have connected and warmed up (session
     construction, worker processes starting, the first IK solves are not measured)."""
 
-    def __init__(self, n: int, on_start=None) -> None:
-        self.n, self.waiting, self.on_start = n, 0, on_start
+    def __init__(self, n: int, on_start=None, on_streamed=None) -> None:
+        self.n, self.waiting, self.on_start, self.on_streamed = n, 0, on_start, on_streamed
         self.event = asyncio.Event()
         self.at = 0.0
 
@@ -216,10 +268,17 @@ class Start:
         await self.event.wait()
         return self.at
 
+    def streamed(self) -> None:
+        """The first session has sent its last frame (all stream for the same time from one
+        start): the end of the measured stream, before any take is stopped and finalized."""
+        if self.on_streamed is not None:
+            self.on_streamed()
+            self.on_streamed = None
 
-async def load(url: str, sessions: int, seconds: float, record: bool, max_in_flight: int, on_start=None) -> list[dict]:
+
+async def load(url: str, sessions: int, seconds: float, record: bool, max_in_flight: int, on_start=None, on_streamed=None) -> list[dict]:
     results = [dict() for _ in range(sessions)]
-    start = Start(sessions, on_start)
+    start = Start(sessions, on_start, on_streamed)
     await asyncio.gather(*(run_session(url, i, seconds, record, start, results[i], max_in_flight) for i in range(sessions)))
     return results
 
@@ -244,10 +303,30 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         url = f"ws://127.0.0.1:{port}/ws"
         marks: dict[str, float] = {}
 
+        rss_samples: list[float] = []
+        measuring = threading.Event()
+
+        def sample_rss() -> None:  # RSS of the server and its workers, every RSS_EVERY_S while streaming
+            if not measuring.wait(600.0):  # set when every session streams (on_start)
+                return
+            while measuring.is_set():
+                rss_samples.append(rss_mib(proc.pid))
+                stop_at = time.monotonic() + RSS_EVERY_S
+                while measuring.is_set() and time.monotonic() < stop_at:
+                    time.sleep(0.2)
+
+        sampler = threading.Thread(target=sample_rss, daemon=True)
+        sampler.start()
+
         def on_start() -> None:
             marks.update(cpu0=cpu_seconds(proc.pid), wall0=time.perf_counter(), mine0=time.process_time(), psi0=cpu_pressure_us() or 0, rss0=rss_mib(proc.pid))
+            measuring.set()
 
-        res = asyncio.run(load(url, sessions, seconds, record, max_in_flight, on_start))
+        def on_streamed() -> None:  # RSS while every take is still open (finalizing takes reads them)
+            marks["rss_streamed"] = rss_mib(proc.pid)
+
+        res = run_client(load(url, sessions, seconds, record, max_in_flight, on_start, on_streamed))
+        measuring.clear()
         cpu1, wall1, mine1, psi1 = cpu_seconds(proc.pid), time.perf_counter(), time.process_time(), cpu_pressure_us()
         rss1 = rss_mib(proc.pid)
         cpu0, wall0, mine0, psi0 = marks["cpu0"], marks["wall0"], marks["mine0"], marks["psi0"]
@@ -264,7 +343,9 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         "offered": sum(r["offered"] for r in res),
         "sent": sum(r["sent"] for r in res),
         "skipped": sum(r["skipped"] for r in res),
-        "rss_growth": rss1 - marks["rss0"],
+        "rss_growth": marks["rss_streamed"] - marks["rss0"],
+        "rss": [marks["rss0"], *rss_samples[1:], marks["rss_streamed"]],
+        "rss_after_stop": rss1,
         "answered": sum(r["answered"] for r in res),
         "dropped": sum(r["dropped"] for r in res),
         "errors": sum(r["errors"] for r in res),
@@ -283,7 +364,7 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
 def _row(r: dict) -> list[str]:
     return [
         str(r["sessions"]), str(r["offered"]), str(r["skipped"]), str(r["dropped"]), f"{r['p50']:.2f}", f"{r['p99']:.2f}", f"{r['max']:.1f}",
-        f"{r['server_cpu']:.0f}", f"{r['cpu_ms_per_frame']:.2f}", f"{r['rss_growth']:+.0f}", f"{r['cpu_stall']:.0f}",
+        f"{r['server_cpu']:.0f}", f"{r['cpu_ms_per_frame']:.2f}", f"{r['client_cpu']:.0f}", f"{r['rss_growth']:+.0f}", f"{r['cpu_stall']:.0f}",
     ]
 
 
@@ -305,7 +386,7 @@ def main() -> None:
     args = ap.parse_args()
     counts = [int(x) for x in args.sweep.split(",") if x.strip()] or [args.sessions]
     console = Console(width=200)
-    cols = ("sessions", "offered", "skipped", "unanswered", "p50 ms", "p99 ms", "max ms", "server CPU %", "CPU ms/frame", "RSS growth MiB", "CPU stall %")
+    cols = ("sessions", "offered", "skipped", "unanswered", "p50 ms", "p99 ms", "max ms", "server CPU %", "CPU ms/frame", "client CPU %", "RSS growth MiB", "CPU stall %")
     trees = [("this tree", None)] + ([("baseline", args.baseline_src)] if args.baseline_src else [])
     results: dict[str, list[dict]] = {name: [] for name, _ in trees}
     for n in counts:
@@ -313,6 +394,10 @@ def main() -> None:
             results[name].append(one_run(n, args.seconds, not args.no_record, args.workers, args.switch_interval, args.processes, src, args.max_in_flight))
             r = results[name][-1]
             console.print(f"[dim]{name}: N={n} skipped {r['skipped']} p99 {r['p99']:.1f} ms CPU {r['cpu_ms_per_frame']:.2f} ms/frame stall {r['cpu_stall']:.0f} %[/dim]")
+            rss = r["rss"]
+            console.print(f"[dim]{name}: N={n} RSS of server + workers: {rss[0]:.0f} MiB at the start, {rss[-1]:.0f} MiB at the end of the stream, "
+                          f"{r['rss_after_stop']:.0f} MiB after the takes were finalized "
+                          f"(min {min(rss):.0f}, max {max(rss):.0f}; {len(rss)} samples, every {RSS_EVERY_S:g} s: {' '.join(f'{x:.0f}' for x in rss)})[/dim]")
     for name, _ in trees:
         table = Table(title=f"{name}: 60 Hz hand frames on loopback, {args.seconds:g} s per run, record={'no' if args.no_record else 'yes'}, {os.cpu_count()} CPUs")
         for col in (*cols, "holds"):

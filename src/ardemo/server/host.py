@@ -46,13 +46,16 @@ WARN_IK_ERROR = 0.01
 """m: the headset shows a warning above this IK residual (the session's reason says why)."""
 MAX_CALIBRATION_TRANSLATION_M = P.MAX_POSITION_M
 """m: a calibration that puts the headset origin farther than this from the robot is refused."""
-INLINE_SESSIONS = 8
-"""Automatic mode (``ik_processes=None``): up to this many sessions run in this process (a frame
-costs ~1-2 ms of CPU, so about 8 headsets at 60 Hz fill one core: that many held p99 < 20 ms in one
-process on a quiet 2-core machine); the next ones run in worker processes, one per core, started
-when the first session beyond it opens (it waits for them, a few seconds, once per server).
-Worker processes cost CPU of their own per frame (pickling, pipes; measured ~+0.3-0.9 ms on a
-contended machine), so they are used only where one process cannot keep up."""
+INLINE_SESSIONS = 4
+"""Automatic mode (``ik_processes=None``): up to this many sessions run in this process; the next
+ones run in worker processes, one per core, started when the first session beyond it opens (it
+waits for them, a few seconds, once per server), each new session in the least loaded worker.
+This process also does every connection's WebSocket and JSON work (~0.1-0.2 ms a frame), so it
+keeps few sessions of its own: with 16 headsets, 4 here and 6 in each of two workers. A frame in
+a worker costs more CPU in all (pickling, two more socket writes and wake-ups: with 2 inline
+sessions 4 headsets cost 1.2x the CPU per frame of 4 inline, measured), so up to 4 headsets stay
+here. (8 inline sessions, the previous setting, left one core idle up to 8 headsets and, since a
+burst of connections all counted zero sessions here, kept a whole lab's burst in one process.)"""
 WORKER_START_WAIT_S = 60.0
 """s a session beyond INLINE_SESSIONS waits for the workers to come up before it runs here."""
 TRIM_AFTER_S = 1.0
@@ -144,6 +147,9 @@ class SessionHost:
         self.closed = False
         self._counter = 0
         self._last_trim = 0.0
+        self._opening_local = 0
+        """Sessions being built in this process (not yet registered): a burst of connections must
+        see each other, or every one of them counts zero local sessions and all stay here."""
 
     # -- helpers ---------------------------------------------------------------------------------
     def authorized(self, token: str | None) -> bool:
@@ -232,8 +238,9 @@ class SessionHost:
         t.add_done_callback(self._tasks.discard)
 
     def _local_sessions(self) -> int:
+        """Sessions in this process: registered clients' and those being opened."""
         clients = [*self.headsets.values(), *self.ros_clients.values()]
-        return sum(1 for c in clients if isinstance(c.session, LocalSession))
+        return self._opening_local + sum(1 for c in clients if isinstance(c.session, LocalSession))
 
     async def open_session(self, client_id: str, device: str, source: str = "webxr") -> Any:
         """A capture session for one client (a headset, a ROS-TCP connection, a synthetic source),
@@ -253,7 +260,12 @@ class SessionHost:
             from .workers import RemoteSession
 
             return await RemoteSession.open(self.workers, client_id, spec)
-        return await LocalSession.open(self.factory, spec, self.executor, inline=self.inline)
+        # counted from now on: the caller registers the client right after this returns
+        self._opening_local += 1
+        try:
+            return await LocalSession.open(self.factory, spec, self.executor, inline=self.inline)
+        finally:
+            self._opening_local -= 1
 
     async def close_session(self, session: Any) -> None:
         """Close a session (an open take is kept, marked incomplete) and return freed memory."""

@@ -22,6 +22,7 @@ from __future__ import annotations
 import asyncio
 import ctypes
 import ctypes.util
+import gc
 import logging
 import threading
 from collections.abc import Callable
@@ -48,6 +49,10 @@ LIVE_FLUSH_INTERVAL_S = 0.4
 the server loses at most this much of a take (plus one flush, a few ms); see docs/protocol.md.
 A flush costs CPU in the server process (~0.2 ms per frame more at 0.2 s than at the store's
 default 1 s, measured at 60 Hz): 0.4 s keeps the loss well under 1 s at about half that cost."""
+LIVE_VIEW_INTERVAL_S = 2.0
+"""s: live takes update their SWMR live view (``.h5.partial``) at most this often. The live view
+is most of a flush's cost (~2.7 ms of CPU against ~0.5 ms for the journal, ~0.1 ms per frame at
+0.4 s); the journal, which bounds what a crash loses, is still written every LIVE_FLUSH_INTERVAL_S."""
 
 
 @dataclass(frozen=True)
@@ -107,6 +112,7 @@ class SessionFactory:
             scene=spec.scene,
             ik=self._ik(),
             flush_interval_s=self.flush_interval_s,
+            live_view_interval_s=LIVE_VIEW_INTERVAL_S,
         )
 
     def release(self, session: CaptureSession) -> None:
@@ -122,6 +128,16 @@ class SessionFactory:
     @property
     def idle(self) -> int:
         return len(self._idle)
+
+
+def freeze_heap() -> None:
+    """Move every object alive now (imported modules, MuJoCo models, the app) out of the cyclic
+    garbage collector's reach (``gc.freeze``): a full collection of a server process scans ~10^5
+    such objects, tens of milliseconds of a stalled event loop (measured 0.1-0.8 s on a loaded
+    2-core machine), a frame-latency spike far above the 20 ms p99 goal. Called once a process
+    is set up; objects created later are collected as usual."""
+    gc.collect()
+    gc.freeze()
 
 
 _libc: Any = None
