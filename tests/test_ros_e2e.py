@@ -31,7 +31,7 @@ from ardemo.ros.local import LocalRos
 ARDEMO = str(Path(sys.executable).with_name("ardemo"))
 TASKS = ("reach3", "push", "pick_place")
 N_PER_TASK = 20
-TIME_SCALE = "0"  # as fast as the CPU allows: robot time is the sim's /clock
+TIME_SCALE = "10"  # robot time is the sim's /clock: 10x the wall clock
 
 pytestmark = pytest.mark.timeout(1800)
 

@@ -11,7 +11,8 @@ Steps (each a reason to stop before or while the arm moves):
 4. move to the start as its own goal (one point at ``time_from_start`` > 0, zero velocity, at most
    0.25 × the limits);
 5. send the whole timed trajectory as one goal (positions + velocities, explicit goal tolerances),
-   and the gripper goals at their planned times (ROS time from the goal's start);
+   and the gripper goals at their planned times along it (the controller's feedback says how far
+   the arm is; the robot's clock since sending is the fallback until the first feedback);
 6. a result other than SUCCEEDED raises :class:`~ardemo.ros.errors.GoalFailed` with its error code;
    Ctrl-C (KeyboardInterrupt) at any point sends an empty trajectory (stop) and raises
    :class:`~ardemo.ros.errors.Interrupted`.
@@ -35,6 +36,9 @@ from .plan import CheckOptions, Plan, plan_episode
 SETTLE = 0.5
 """s (ROS time) of holding still after the trajectory before the task verdict is read (sim-fetch)."""
 RESULT_MARGIN = 5.0
+ACCEPT_MARGIN = 10.0
+"""Robot seconds a goal may take to reach the controller and start (network latency; a simulator
+that runs faster than real time turns a wall-clock delay into many robot seconds)."""
 """s beyond a goal's own duration the client waits for its result before giving up."""
 
 
@@ -66,7 +70,7 @@ class RobotReplayResult:
 
 
 def _wait_arm(client: FetchClient, timeout: float) -> str:
-    end = client.now() + timeout
+    end = client.now() + timeout + ACCEPT_MARGIN
     wall_end = _time.monotonic() + timeout * 50 + 30  # the robot's clock may run faster or slower than the wall's
     while client.arm_state() in (0, 1, 6, 7):
         if client.now() > end or _time.monotonic() > wall_end:
@@ -131,19 +135,29 @@ def replay_on_robot(
 
         duration = plan.duration
 
+        # where the arm is along the trajectory comes from the controller's feedback (robot
+        # seconds since the trajectory started), so the gripper goals keep their place on the
+        # arm's path whatever the goal's latency; the robot's clock is the fallback until then
+        along: list[float] = []
+        started: list[float] = []
+
         def on_feedback(fb: Any) -> None:
+            t_from = fb.desired.time_from_start.to_sec()
+            along.append(t_from)
+            if not started:
+                started.append(fb.header.stamp.to_sec() - t_from)
             if progress is not None:
-                progress(min(1.0, fb.desired.time_from_start.to_sec() / duration))
+                progress(min(1.0, t_from / duration))
 
         client.send_arm(client.trajectory_goal(plan.trajectory), feedback=on_feedback)
-        t_start = client.now()
-        end = t_start + duration + RESULT_MARGIN
-        wall_end = _time.monotonic() + (duration + RESULT_MARGIN) * 50 + 30
+        t_sent = client.now()
+        wall_end = _time.monotonic() + (duration + RESULT_MARGIN + ACCEPT_MARGIN) * 50 + 30
         while client.arm_state() in (0, 1, 6, 7):
-            now = client.now() - t_start
+            now = along[-1] if along else client.now() - t_sent
             while events and events[0][0] <= now:
                 t, c = events.pop(0)
                 gripper(t, c, wait=False)
+            end = (started[0] if started else t_sent + ACCEPT_MARGIN) + duration + RESULT_MARGIN
             if client.now() > end or _time.monotonic() > wall_end:
                 client.stop()
                 raise GoalFailed("trajectory", "TIMEOUT")
