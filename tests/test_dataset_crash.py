@@ -272,9 +272,8 @@ def test_sigkill_during_writes_never_exposes_a_half_written_final_file(tmp_path:
         assert sorted(d.ids()) == sorted(p.stem for p in (path / "episodes").iterdir())
 
 
-def test_a_writer_killed_between_publishing_its_journal_and_removing_the_stub_leaves_no_stub(tmp_path: Path) -> None:
-    """The journal is published as a hard link of ``.<id>.journal.init`` and the stub unlinked
-    after: a SIGKILL between the two leaves both. Recovery must not keep the dead stub for 60 s."""
+def _killed_while_recording(tmp_path: Path) -> tuple[Path, Path, Path]:
+    """A writer process SIGKILLed 0.3 s into a take: (dataset, its episodes folder, the journal)."""
     script = tmp_path / "child.py"
     script.write_text(CHILD)
     path = tmp_path / "data"
@@ -283,7 +282,13 @@ def test_a_writer_killed_between_publishing_its_journal_and_removing_the_stub_le
     time.sleep(0.3)
     child.kill()
     episodes = path / "episodes"
-    journal = next(p for p in episodes.iterdir() if p.name.endswith(".journal"))
+    return path, episodes, next(p for p in episodes.iterdir() if p.name.endswith(".journal"))
+
+
+def test_a_writer_killed_between_publishing_its_journal_and_removing_the_stub_leaves_no_stub(tmp_path: Path) -> None:
+    """The journal is published as a hard link of ``.<id>.journal.init`` and the stub unlinked
+    after: a SIGKILL between the two leaves both. Recovery must not keep the dead stub for 60 s."""
+    path, episodes, journal = _killed_while_recording(tmp_path)
     stub = journal.with_name(journal.name + ".init")
     os.link(journal, stub)  # the state of a writer killed right after os.link(init, journal)
     with Dataset.open(path) as d:
@@ -291,3 +296,22 @@ def test_a_writer_killed_between_publishing_its_journal_and_removing_the_stub_le
         eid = journal.name[1 : -len(".journal")]
         assert eid in d.ids() and d.load(eid).meta.complete is False
     assert [p.name for p in episodes.iterdir() if p.name.startswith(".")] == []
+
+
+def test_a_writer_killed_before_publishing_its_journal_leaves_no_stub(tmp_path: Path) -> None:
+    """Killed while writing or fsyncing its header (after locking the stub, before os.link): the
+    stub holds a header and no journal exists. Its free lock and its content show the writer is
+    dead, so recovery removes it at once (an empty stub may be a live writer about to lock it)."""
+    path, episodes, journal = _killed_while_recording(tmp_path)
+    eid = journal.name[1 : -len(".journal")]
+    stub = journal.with_name(journal.name + ".init")
+    os.rename(journal, stub)  # the state of a writer killed right before os.link(init, journal)
+    for p in episodes.iterdir():  # nor had it created its live view yet
+        if p.name.endswith(".h5.partial"):
+            p.unlink()
+    empty = episodes / ".reach3-empty.journal.init"
+    empty.touch()  # a writer between creating its stub and locking it: kept (until stale)
+    with Dataset.open(path) as d:
+        assert d.problems == []
+        assert eid not in d.ids()
+    assert not stub.exists() and empty.exists()

@@ -64,3 +64,31 @@ def test_default_live_view_follows_every_flush(tmp_path):
         time.sleep(0.02)
     assert len(read_live_view(pp)) == 20
     w.finalize()
+
+
+def test_without_a_live_view_a_take_is_read_from_its_journal_while_recorded(tmp_path):
+    """``live_view_interval_s=inf`` (the live server): no ``.h5.partial`` is ever written, and
+    ``read_recording`` returns every flushed sample of the take while it is recorded."""
+    import math
+
+    import pytest
+
+    from ardemo.errors import DatasetError
+
+    ds = Dataset.open_or_create(tmp_path / "ds")
+    meta = EpisodeMeta(id="reach3-live3", task="reach3", robot="fetch", joint_names=[f"j{i}" for i in range(7)], source="webxr")
+    w = ds.begin_episode(meta, hand_joints=25, flush_interval_s=0.05, live_view_interval_s=math.inf)
+    pp = partial_path(ds.episodes_dir, meta.id)
+    for i in range(40):
+        w.append(i / 60, np.array([0.5, 0.0, 0.4 + i * 1e-3]), np.array([1.0, 0, 0, 0]), np.zeros(7), 0, 0.05, True, 0.001, np.ones((25, 7)))
+    assert _wait(lambda: len(Dataset.open(tmp_path / "ds").read_recording(meta.id)) == 40)  # another handle, as a dashboard
+    live = ds.read_recording(meta.id)
+    assert not live.meta.complete and np.allclose(live.ee_pos[:, 2], 0.4 + np.arange(40) * 1e-3) and live.hand.shape == (40, 25, 7)
+    w.flush()
+    assert not pp.exists()  # not even an explicit flush writes one
+    eid = w.finalize()
+    assert len(ds.load(eid)) == 40 and not pp.exists()
+    with pytest.raises(DatasetError, match="finished"):
+        ds.read_recording(eid)
+    with pytest.raises(DatasetError, match="no episode"):
+        ds.read_recording("reach3-nope")

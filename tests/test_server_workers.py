@@ -213,3 +213,55 @@ def test_a_burst_of_headsets_spreads_over_this_process_and_the_workers(tmp_path)
         asyncio.run(main())
     finally:
         srv.stop(timeout=60)
+
+
+def test_a_take_finalizing_in_a_worker_does_not_hold_its_other_sessions(tmp_path):
+    """A take's stop (finalize: journal read, episode file written and fsynced, catalog row) runs
+    on a lane of its own. Here the catalog is held by another writer (as ``ardemo review`` setting
+    a verdict would), so the stop waits on it: frames of another session in the same worker are
+    answered meanwhile, and the stopped session's own later request still runs after its stop."""
+    import sqlite3
+
+    from ardemo.dataset import Dataset
+    from ardemo.server.sessions import SessionSpec
+    from ardemo.server.workers import RemoteSession, SessionWorkers
+
+    ds_path = tmp_path / "ds"
+    Dataset.open_or_create(ds_path).close()
+    quat = np.array([0.0, 0.0, 0.7071068, 0.7071068])
+
+    async def main():
+        workers = SessionWorkers(1, ds_path)
+        await workers.start()
+        try:
+            a = await RemoteSession.open(workers, "a", SessionSpec(task="reach3", source="webxr", device="a"))
+            b = await RemoteSession.open(workers, "b", SessionSpec(task="reach3", source="webxr", device="b"))
+            await a.start_recording()
+            for i in range(120):
+                await a.step_ee(i / 60, np.array([0.6, 0.0, 0.9 + 1e-4 * i]), quat)
+            done: list[str] = []
+            other = sqlite3.connect(ds_path / "catalog.sqlite", isolation_level=None)
+            other.execute("BEGIN IMMEDIATE")  # holds the catalog's write lock
+            try:
+                stop = asyncio.ensure_future(a.stop_recording())
+                stop.add_done_callback(lambda _: done.append("stop a"))
+                after = asyncio.ensure_future(a.step_ee(5.0, np.array([0.6, 0.0, 0.95]), quat))  # queued behind the stop
+                after.add_done_callback(lambda _: done.append("a after stop"))
+                for k in range(3):
+                    await asyncio.wait_for(b.step_ee(k / 60, np.array([0.6, 0.1, 0.9]), quat), 10)
+                    done.append(f"b {k}")
+                await asyncio.sleep(0.3)
+                assert not stop.done() and not after.done(), done  # a's stop waits for the catalog
+            finally:
+                other.execute("ROLLBACK")
+                other.close()
+            await asyncio.wait_for(asyncio.gather(stop, after), 30)
+            return stop.result(), after.result(), done
+        finally:
+            await workers.close()
+
+    eid, fb_after, done = asyncio.run(main())
+    assert done == ["b 0", "b 1", "b 2", "stop a", "a after stop"]
+    assert not fb_after.recording and fb_after.sample_index is None
+    ep = Dataset.open(ds_path).load(eid)
+    assert ep.meta.complete and len(ep) == 120

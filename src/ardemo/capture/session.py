@@ -96,7 +96,7 @@ class CaptureSession:
         flush_interval_s: the longest time (s) a recorded sample waits in memory before it is in
             the take's fsynced journal (what a crash or SIGKILL can lose at most, plus one fsync).
         live_view_interval_s: how often (s) the take's SWMR live view is updated (None: at every
-            flush; a live server with many takes updates it less often, see ``dataset/writer.py``).
+            flush; ``math.inf``: no live view, as the live server records, see ``dataset/writer.py``).
     """
 
     def __init__(

@@ -299,6 +299,27 @@ class Dataset:
             raise DatasetError(f"{fp} holds episode {ep.id!r}, not {episode_id!r}")
         return ep
 
+    def read_recording(self, episode_id: str) -> Episode:
+        """A take still being recorded (by this process or another), as far as its journal goes:
+        every sample flushed so far (at most the writer's ``flush_interval_s`` behind), marked
+        incomplete. Reads only; the writer is not disturbed. DatasetError when the episode is not
+        being recorded (finished: use :meth:`load`)."""
+        self._check_usable()
+        if not is_safe_id(str(episode_id)):
+            raise DatasetError(f"no episode {episode_id!r} is being recorded in {self.path}")
+        jp = journal_path(self.episodes_dir, episode_id)
+        if not jp.exists():
+            if self.episode_path(episode_id).exists():
+                raise DatasetError(f"episode {episode_id} in {self.path} is finished, not being recorded: load it")
+            raise DatasetError(f"no episode {episode_id!r} is being recorded in {self.path}")
+        try:
+            records, _ = read_journal(jp)
+        except DatasetError:
+            if not jp.exists():  # finalized between the check and the read
+                raise DatasetError(f"episode {episode_id} in {self.path} was just finished: load it") from None
+            raise
+        return episode_from_records(records, str(jp), lenient=True)
+
     def ids(self, task: str | None = None, complete: bool | None = None, verdict: str | None = None) -> list[str]:
         """Ids of finished episodes, ordered by created then id.
 
@@ -434,11 +455,16 @@ class Dataset:
             fd = _try_lock(i)
             if fd is not None:
                 try:
-                    # A writer killed between publishing its journal (a hard link of the stub) and
-                    # unlinking the stub leaves both; the lock shows it is dead, so the stub goes now.
+                    # The lock is free, so no writer holds the stub. A writer writes into its stub
+                    # only once it has locked it, so a stub with content belongs to a dead writer
+                    # (killed while writing or fsyncing the header, or between publishing the
+                    # journal, a hard link of the stub, and unlinking the stub): it goes now. An
+                    # empty one may be a live writer between creating and locking it, so it waits
+                    # until it is stale.
                     eid = i.name[1 : -len(INIT_SUFFIX)]
                     published = journal_path(d, eid).exists() or final_path(d, eid).exists()
-                    if published or _time.time() - i.stat().st_mtime > _STALE_INIT_S:
+                    st = i.stat()
+                    if published or st.st_size > 0 or _time.time() - st.st_mtime > _STALE_INIT_S:
                         i.unlink(missing_ok=True)
                 except FileNotFoundError:
                     pass

@@ -36,9 +36,12 @@ killed while finalizing is recovered with every sample and the completeness it a
 
 The live view costs most of a flush (~2.7 ms of CPU for nine resizes, writes and an HDF5 flush,
 against ~0.5 ms for the journal record): ``live_view_interval_s`` (default: the flush interval)
-lets the periodic flushes update it less often than the journal (a live server with many takes:
-journal every 0.4 s, live view every 2 s). ``flush()``, ``extend()`` and ``finalize()`` always
-bring it up to date.
+lets the periodic flushes update it less often than the journal; ``flush()``, ``extend()`` and
+``finalize()`` always bring it up to date. ``math.inf`` writes no live view at all, which is what
+the live server does: h5py holds the GIL through HDF5's writes, so a write that waits for the disk
+stalls every headset of the process (16 headsets, 30 s runs: 85-261 frames skipped with the live
+view every 2 s, none without). Such a take is read while it is recorded from its journal
+(``Dataset.read_recording``), which is never more than ``flush_interval_s`` behind.
 """
 
 from __future__ import annotations
@@ -132,7 +135,8 @@ class EpisodeWriter:
         self.hand_joints = hand_joints
         self.flush_interval_s = float(flush_interval_s)
         self.live_view_interval_s = self.flush_interval_s if live_view_interval_s is None else float(live_view_interval_s)
-        """s: the periodic flushes update the live view at most this often (the journal every time)."""
+        """s: the periodic flushes update the live view at most this often (the journal every time);
+        ``math.inf``: no live view file at all (readers use ``Dataset.read_recording``)."""
         self.live_view_error: str | None = None
         """Why the SWMR live view was dropped (recording goes on from the journal), or None."""
         self._dir = episodes_dir
@@ -168,7 +172,8 @@ class EpisodeWriter:
         self._journal = self._create_journal(scene or {})
         self._h5: h5py.File | None = None
         try:
-            self._h5 = self._create_live_view()
+            if math.isfinite(self.live_view_interval_s):
+                self._h5 = self._create_live_view()
             catalog.begin(self.meta)
         except BaseException:
             self._close_h5()

@@ -24,6 +24,7 @@ import ctypes
 import ctypes.util
 import gc
 import logging
+import math
 import threading
 from collections.abc import Callable
 from concurrent.futures import Executor
@@ -49,10 +50,13 @@ LIVE_FLUSH_INTERVAL_S = 0.4
 the server loses at most this much of a take (plus one flush, a few ms); see docs/protocol.md.
 A flush costs CPU in the server process (~0.2 ms per frame more at 0.2 s than at the store's
 default 1 s, measured at 60 Hz): 0.4 s keeps the loss well under 1 s at about half that cost."""
-LIVE_VIEW_INTERVAL_S = 2.0
-"""s: live takes update their SWMR live view (``.h5.partial``) at most this often. The live view
-is most of a flush's cost (~2.7 ms of CPU against ~0.5 ms for the journal, ~0.1 ms per frame at
-0.4 s); the journal, which bounds what a crash loses, is still written every LIVE_FLUSH_INTERVAL_S."""
+LIVE_VIEW_INTERVAL_S = math.inf
+"""Live takes write no SWMR live view (``.h5.partial``): h5py holds the GIL through HDF5's
+writes, and one that waits for the disk stalls every headset of the process. Measured with
+``bench/live_load.py`` (16 headsets, 30 s runs, interleaved, the same machine): a live view every
+2 s skipped 85-261 frames a run (p99 37-56 ms), none without (p99 11-15 ms). A dashboard reads a
+take while it is recorded from its journal (``Dataset.read_recording``), which is at most
+LIVE_FLUSH_INTERVAL_S behind."""
 
 
 @dataclass(frozen=True)

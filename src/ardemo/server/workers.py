@@ -6,8 +6,9 @@ worker processes (``spawn``), each with its own :class:`~ardemo.dataset.Dataset`
 same folder (the store is multi-process safe: each writer owns its files, the catalog is SQLite
 in WAL mode). Every headset session lives in one worker (the least loaded when it connects);
 the event loop sends it the parsed frames and gets :class:`~ardemo.capture.session.Feedback`
-back. One worker handles its sessions' requests one at a time, in order, so every session's
-frames stay in order.
+back. A worker handles each session's requests one at a time, in order, so every session's
+frames stay in order; the slow ones (a take's start, stop or finalize, building or closing a
+session) run on background threads so that they do not hold the other sessions' frames.
 
 Wire between the event loop and a worker: a socket pair carrying ``multiprocessing.Connection``
 frames (4-byte big-endian length + pickle). The worker uses the blocking ``Connection`` API; the
@@ -18,6 +19,7 @@ busy worker.
 from __future__ import annotations
 
 import asyncio
+import collections
 import itertools
 import logging
 import multiprocessing as mp
@@ -25,6 +27,8 @@ import os
 import pickle
 import socket
 import struct
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -90,15 +94,109 @@ def _portable(exc: BaseException) -> BaseException:
     return CaptureFailed(f"a capture worker failed: {type(exc).__name__}: {exc}")
 
 
+SLOW_OPS = frozenset({"create", "start", "stop", "discard", "close"})
+"""Worker operations that touch files or build models (a take's finalize reads its journal and
+writes the episode file: ~0.2-0.4 s for a 10-minute take with hand joints; building a session
+loads the robot model). They run on a background thread, so the other sessions of the worker go
+on stepping meanwhile: run in the request loop, six takes stopped together held every other
+headset of their worker for 1.4 s."""
+
+
+class _Lanes:
+    """Per-session order in a worker: a session's requests run one at a time and in order;
+    its slow ones (:data:`SLOW_OPS`) and whatever that session sends after them run on a
+    background thread (one lane per session while it is busy), the others' frames in the
+    request loop. Replies are matched to requests by id, so they may leave out of order."""
+
+    def __init__(self, execute: Any, threads: int = 2) -> None:
+        self._execute = execute
+        self._lock = threading.Lock()
+        self._busy: dict[str, Any] = {}  # sid -> deque of requests still to run (the first one running)
+        self._pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="ardemo-take")
+
+    def submit(self, msg: tuple) -> None:
+        sid, op = msg[1], msg[2]
+        with self._lock:
+            queue = self._busy.get(sid)
+            if queue is not None:  # behind the session's slow request
+                queue.append(msg)
+                return
+            if op in SLOW_OPS:
+                self._busy[sid] = collections.deque([msg])
+                self._pool.submit(self._drain, sid)
+                return
+        self._execute(*msg)
+
+    def _drain(self, sid: str) -> None:
+        while True:
+            with self._lock:
+                msg = self._busy[sid][0]
+            self._execute(*msg)
+            with self._lock:
+                queue = self._busy[sid]
+                queue.popleft()
+                if not queue:
+                    del self._busy[sid]
+                    return
+
+    def close(self) -> None:
+        """Wait for every lane to finish."""
+        self._pool.shutdown(wait=True)
+
+
 def worker_main(conn: Any, dataset: str) -> None:  # pragma: no cover - runs in a child process
     """The worker loop: build sessions, step frames and goals, control takes; answers each request
-    with ``(req, True, result)`` or ``(req, False, exception)`` (the exception keeps its type)."""
+    with ``(req, True, result)`` or ``(req, False, exception)`` (the exception keeps its type).
+    Slow requests run on background lanes (:class:`_Lanes`), so one take's finalize does not
+    stall the other headsets of this worker."""
     from ..dataset import Dataset
     from .sessions import SessionFactory, guarded
 
     ds = Dataset.open_or_create(Path(dataset))
     factory = SessionFactory(ds)
     sessions: dict[str, Any] = {}
+    send_lock = threading.Lock()
+
+    def reply(req: int, ok: bool, out: Any) -> None:
+        with send_lock:
+            conn.send((req, ok, out))
+
+    def execute(req: int, sid: str, op: str, args: tuple) -> None:
+        try:
+            if op == "create":
+                s = factory.build(args[0])
+                sessions[sid] = s
+                out: Any = _status(s)
+            else:
+                s = sessions[sid]
+                # A step changes neither the take nor the calibration: no status comes back
+                # (pickling the Calibration cost ~0.1-0.3 ms a frame on both ends).
+                if op == "step":
+                    out = (pack_feedback(guarded(s.step, args[0])), None)
+                elif op == "step_ee":
+                    out = (pack_feedback(guarded(s.step_ee, *args)), None)
+                elif op == "start":
+                    out = (guarded(s.start_recording), _status(s))
+                elif op == "stop":
+                    out = (guarded(s.stop_recording, args[0]), _status(s))
+                elif op == "discard":
+                    out = (guarded(s.discard), _status(s))
+                elif op == "set_calibration":
+                    guarded(s.set_calibration, args[0])
+                    out = (None, _status(s))
+                elif op == "close":
+                    sessions.pop(sid, None)
+                    factory.release(s)
+                    trim_memory()
+                    out = (None, None)
+                else:
+                    raise ServerError(f"unknown worker operation {op!r}.")
+        except Exception as exc:  # noqa: BLE001 - sent to the caller with its type; the worker goes on
+            reply(req, False, _portable(exc))
+            return
+        reply(req, True, out)
+
+    lanes = _Lanes(execute)
     freeze_heap()
     conn.send((READY, True, os.getpid()))
     try:
@@ -109,40 +207,9 @@ def worker_main(conn: Any, dataset: str) -> None:  # pragma: no cover - runs in 
                 break
             if msg is None:
                 break
-            req, sid, op, args = msg
-            try:
-                if op == "create":
-                    s = factory.build(args[0])
-                    sessions[sid] = s
-                    out: Any = _status(s)
-                else:
-                    s = sessions[sid]
-                    # A step changes neither the take nor the calibration: no status comes back
-                    # (pickling the Calibration cost ~0.1-0.3 ms a frame on both ends).
-                    if op == "step":
-                        out = (pack_feedback(guarded(s.step, args[0])), None)
-                    elif op == "step_ee":
-                        out = (pack_feedback(guarded(s.step_ee, *args)), None)
-                    elif op == "start":
-                        out = (guarded(s.start_recording), _status(s))
-                    elif op == "stop":
-                        out = (guarded(s.stop_recording, args[0]), _status(s))
-                    elif op == "discard":
-                        out = (guarded(s.discard), _status(s))
-                    elif op == "set_calibration":
-                        guarded(s.set_calibration, args[0])
-                        out = (None, _status(s))
-                    elif op == "close":
-                        sessions.pop(sid, None)
-                        factory.release(s)
-                        trim_memory()
-                        out = (None, None)
-                    else:
-                        raise ServerError(f"unknown worker operation {op!r}.")
-                conn.send((req, True, out))
-            except Exception as exc:  # noqa: BLE001 - sent to the caller with its type; the worker goes on
-                conn.send((req, False, _portable(exc)))
+            lanes.submit(msg)
     finally:
+        lanes.close()
         for s in list(sessions.values()):
             try:
                 s.close()  # an open take is kept, marked incomplete
