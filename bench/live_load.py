@@ -44,6 +44,7 @@ HZ = 60.0
 TARGET_P99_MS = 20.0
 MAX_IN_FLIGHT = 3
 RSS_EVERY_S = 30.0
+SLOW_MS = 50.0  # replies slower than this are listed with their time and session (where stalls come from)
 TICK = os.sysconf("SC_CLK_TCK")
 
 SERVER_CODE = """
@@ -178,6 +179,10 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
     server_ms: list[float] = []
     errors = 0
     skipped = 0
+    lost = 0  # answered out of order: a later frame's reply came first
+    slow: list[tuple[float, int, float, float]] = []  # (s into the stream, session, latency ms, server ms) over SLOW_MS
+    skip_at: list[float] = []  # s into the stream of each skipped frame
+    stream_t0 = 0.0
     async with websockets.connect(url, max_size=None, ping_interval=None, open_timeout=120) as ws:
         await ws.send(json.dumps({"type": "hello", "protocol": 1, "client": "headset", "device": f"bench-{idx}"}))
         welcome = json.loads(await ws.recv())
@@ -195,7 +200,7 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
         n_frames = int(seconds * HZ)
 
         async def receiver() -> None:
-            nonlocal errors
+            nonlocal errors, lost
             while True:
                 try:
                     raw = await asyncio.wait_for(ws.recv(), timeout=3.0 if done_sending.is_set() else 30.0)
@@ -214,14 +219,18 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
                 if t0 is not None:
                     lat.append(now - t0)
                     server_ms.append(reply_server_ms(raw))
+                    if now - t0 > SLOW_MS / 1000.0:
+                        slow.append((t0 - stream_t0, idx, 1000.0 * (now - t0), server_ms[-1]))
                 if sent and min(sent) < seq - 60:  # answered out of order = lost
                     for k in [k for k in sent if k < seq - 60]:
                         sent.pop(k)
+                        lost += 1
                 if done_sending.is_set() and not sent:
                     return
 
         rx = asyncio.create_task(receiver())
         start_at = await start.ready()
+        stream_t0 = start_at
         # Headsets are not phase-locked: each session starts at its own phase of the 60 Hz grid.
         t_start = time.perf_counter() + (idx * 0.381966 % 1.0) / HZ
         for i in range(n_frames):
@@ -231,6 +240,7 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
                 await asyncio.sleep(delay)
             if len(sent) >= max_in_flight:  # the page's rule: never more than 3 frames unanswered
                 skipped += 1
+                skip_at.append(time.perf_counter() - stream_t0)
                 continue
             msg = payloads[(i + 60) % len(payloads)] % (i + 60, 1.0 + i / HZ)
             sent[i] = time.perf_counter()
@@ -245,7 +255,8 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
                     pass
             except asyncio.TimeoutError:
                 pass
-    result.update(offered=n_frames, sent=n_frames - skipped, skipped=skipped, answered=len(lat), dropped=len(sent), latencies=lat, server_ms=server_ms, errors=errors)
+    result.update(offered=n_frames, sent=n_frames - skipped, skipped=skipped, answered=len(lat), dropped=len(sent) + lost, latencies=lat, server_ms=server_ms,
+                  errors=errors, slow=slow, skip_at=skip_at)
 
 
 class Start:
@@ -319,7 +330,7 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         sampler.start()
 
         def on_start() -> None:
-            marks.update(cpu0=cpu_seconds(proc.pid), wall0=time.perf_counter(), mine0=time.process_time(), psi0=cpu_pressure_us() or 0, rss0=rss_mib(proc.pid))
+            marks.update(unix0=time.time(), cpu0=cpu_seconds(proc.pid), wall0=time.perf_counter(), mine0=time.process_time(), psi0=cpu_pressure_us() or 0, rss0=rss_mib(proc.pid))
             measuring.set()
 
         def on_streamed() -> None:  # RSS while every take is still open (finalizing takes reads them)
@@ -358,7 +369,28 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         "cpu_ms_per_frame": 1000.0 * (cpu1 - cpu0) / max(1, sum(r["answered"] for r in res)),
         "cpu_stall": float("nan") if psi0 is None or psi1 is None else 100.0 * (psi1 - psi0) / 1e6 / (wall1 - wall0),
         "dataset": ds,
+        "started_unix": marks["unix0"],
+        "slow": sorted(x for r in res for x in r["slow"]),
+        "skip_at": sorted(x for r in res for x in r["skip_at"]),
     }
+
+
+def outliers(r: dict, top: int = 8) -> str:
+    """The slowest replies (when into the stream, which session, latency, the server's own share)
+    and when frames were skipped, in 1-s windows: a stall that hits every session at once is the
+    machine or a shared process; one session alone is its worker or its take."""
+    lines = [f"  stream started at unix time {r['started_unix']:.1f} (times below are seconds after it)"]
+    worst = sorted(r["slow"], key=lambda x: -x[2])[:top]
+    if worst:
+        lines.append(f"  slowest replies (over {SLOW_MS:g} ms: {len(r['slow'])}): " + "; ".join(
+            f"t={t:.1f} s session {i} {lat:.0f} ms (server {sm:.1f} ms)" for t, i, lat, sm in worst))
+    if r["skip_at"]:
+        windows: dict[int, int] = {}
+        for t in r["skip_at"]:
+            windows[int(t)] = windows.get(int(t), 0) + 1
+        busiest = sorted(windows.items(), key=lambda kv: -kv[1])[:top]
+        lines.append("  skipped frames by second into the stream: " + ", ".join(f"{w} s: {n}" for w, n in sorted(busiest)))
+    return "\n".join(lines) if len(lines) > 1 else ""
 
 
 def _row(r: dict) -> list[str]:
@@ -398,6 +430,8 @@ def main() -> None:
             console.print(f"[dim]{name}: N={n} RSS of server + workers: {rss[0]:.0f} MiB at the start, {rss[-1]:.0f} MiB at the end of the stream, "
                           f"{r['rss_after_stop']:.0f} MiB after the takes were finalized "
                           f"(min {min(rss):.0f}, max {max(rss):.0f}; {len(rss)} samples, every {RSS_EVERY_S:g} s: {' '.join(f'{x:.0f}' for x in rss)})[/dim]")
+            if outliers(r):
+                console.print(f"[dim]{name}: N={n}\n{outliers(r)}[/dim]")
     for name, _ in trees:
         table = Table(title=f"{name}: 60 Hz hand frames on loopback, {args.seconds:g} s per run, record={'no' if args.no_record else 'yes'}, {os.cpu_count()} CPUs")
         for col in (*cols, "holds"):
