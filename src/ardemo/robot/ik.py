@@ -37,7 +37,13 @@ From the moment the target leaves the arm's reach sphere until the pose is met a
 (orientation weight ``stream_orientation_cost``, default ``PRIORITY_WEIGHT``, 0.003 m/rad: a
 radian counts like 3 mm): the stretched arm points at the hand, and when the hand comes back
 after spinning faster than the wrist can follow, the grip point is on the target at once and the
-orientation catches up. The posture weight is scaled with the orientation weight.
+orientation catches up. While recovering, a frame whose first half of the budget still misses a
+target within reach by more than ``PRIORITY_POS`` spends the second half with the orientation
+weight ``RECOVER_WEIGHT`` (0.0003 m/rad): an orientation error of 2-3 rad (a hand spun while away)
+counts like 6-9 mm at ``PRIORITY_WEIGHT`` and took the joint speed the position needed (in
+``tests/test_ik_streams.py`` it kept a stream that had come back 1 mm off at 0.5 s; with it the
+median return time halved, 0.067 -> 0.033 s). The posture weight is scaled with the orientation
+weight.
 
 Position priority. Near the singularities of the stretched arm (elbow straight, wrist flex near
 zero) a pose path can need more joint speed on the arm's branch than the velocity limits give;
@@ -116,6 +122,11 @@ PRIORITY_WEIGHT = 0.003
 PRIORITY_POS = 0.5 * POS_TOL
 """m: a stream answer with the pose weight that misses a target within reach by more than this
 puts the position first from the next frame on (see the module notes)."""
+RECOVER_WEIGHT = 0.0003
+"""m/rad: the orientation weight of the second half of a frame's budget while a stream recovers
+and the first half missed a target within reach by more than ``PRIORITY_POS`` (a radian counts
+like 0.3 mm: at ``PRIORITY_WEIGHT`` an orientation error of 2-3 rad, a hand spun while away,
+counts like 6-9 mm and takes the joint speed the position needs; see the module notes)."""
 MAX_STEP_DT = 1.0
 """s: the longest frame interval the velocity limits are applied over (see the module notes)."""
 GLOBAL_RETRY_S = 0.25
@@ -569,14 +580,19 @@ class FetchIK:
         (see the module notes) in the same iteration budget: the first half of it with the weight
         in force; then, if that answer misses a target within reach by more than ``PRIORITY_POS``,
         the rest with the other weight (position first after the pose weight, the pose weight
-        after a position-first miss), else the rest with the same weight. Returns the answer,
-        the iterations used and the weight it was evaluated with."""
+        after a position-first miss; while recovering, ``RECOVER_WEIGHT``), else the rest with
+        the same weight. Returns the answer, the iterations used and the weight it was evaluated
+        with."""
         half = max(1, self.stream_iterations // 2)
         rest = self.stream_iterations - half
         ev, n, self._lam = self._descend(self._eval(q_prev, w), w, lo, hi, half, self._lam)
         if ev.done or rest <= 0 or self._recovering or ev.pe <= PRIORITY_POS or not self._in_reach() or self._unwound_seeds(ev.q):
             if self._priority and (ev.pe > PRIORITY_POS or self._unwound_seeds(ev.q)):
                 self._priority = False  # a roll joint at its bound: the global choice's case
+            if self._recovering and rest > 0 and ev.pe > PRIORITY_POS and w > RECOVER_WEIGHT and self._in_reach():
+                ws = RECOVER_WEIGHT
+                evs, m, _ = self._descend(self._eval(ev.q, ws), ws, lo, hi, rest, LAMBDA0)
+                return evs, n + m, ws
             if not ev.done and rest > 0 and n >= half:
                 ev, m, self._lam = self._descend(ev, w, lo, hi, rest, self._lam)
                 n += m
