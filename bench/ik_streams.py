@@ -12,10 +12,11 @@ target is reachable again, names the reason from what the tracker answered in th
   the target's path needs more joint speed on the branch the arm came back on);
 * ``position first, catching up``: neither -- the position leads and is still on its way.
 
-Each failing stream is also tested for being physically recoverable: the least position error
-reachable at ``back`` + 0.5 s from the joints at ``back`` within the velocity limits (box-bounded
-least squares from 12 starts). A stream whose least error exceeds 1 mm cannot be recovered by any
-tracker from where the arm was.
+Each failing stream is also tested for the static part of recoverability: the least position
+error reachable at ``back`` + 0.5 s from the joints at ``back`` within the velocity limits
+(box-bounded least squares from 12 starts) for the target of that frame. A stream whose least
+error exceeds 1 mm cannot be recovered by any tracker from where the arm was; one below 1 mm may
+still be one whose moving target cannot be followed from there on (docs/ik.md).
 
 ``--rev REV`` runs ``src/ardemo/robot/ik.py`` of that git revision instead of the working tree
 (the before/after comparison, in this process).
@@ -130,7 +131,7 @@ def main() -> None:
     for c in ("orientation kept", "joint limit", "position first, catching up"):
         table.add_row(f"missing: {c}", str(classes[c]))
     recoverable = sum(1 for f in failing if f[3] <= 1e-3)
-    table.add_row("missing but physically recoverable", f"{recoverable} of {len(failing)}")
+    table.add_row("missing, target at +0.5 s reachable from back", f"{recoverable} of {len(failing)}")
     console.print(table)
     for k, c, s, e in failing[:20]:
         console.print(f"  stream {k}: {c}, settles at {s:.3f} s; least error reachable at 0.5 s {1e3 * e:.3f} mm")

@@ -41,8 +41,8 @@ orientation catches up. While recovering, a frame whose first half of the budget
 target within reach by more than ``PRIORITY_POS`` spends the second half with the orientation
 weight ``RECOVER_WEIGHT`` (0.0003 m/rad): an orientation error of 2-3 rad (a hand spun while away)
 counts like 6-9 mm at ``PRIORITY_WEIGHT`` and took the joint speed the position needed (in
-``tests/test_ik_streams.py`` it kept a stream that had come back 1 mm off at 0.5 s; with it the
-median return time halved, 0.067 -> 0.033 s). The posture weight is scaled with the orientation
+``tests/test_ik_streams.py`` 1995 -> 1997 of 2,000 streams back within 1 mm at 0.5 s, the median
+return time 0.067 -> 0.033 s). The posture weight is scaled with the orientation
 weight.
 
 Position priority. Near the singularities of the stretched arm (elbow straight, wrist flex near
