@@ -115,6 +115,12 @@ def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, e
     outp = Path(out)
     key = job_key(variant, task, policy, seed, n)
     eps, drops = learning_data(outp, variant, task, n)
+    (outp / "results").mkdir(parents=True, exist_ok=True)
+    if not eps:  # every replay failed: nothing to train on, a finding of its own
+        res = {"key": key, "variant": variant, "task": task, "policy": policy, "seed": seed, "n_demos": n, "epochs": epochs,
+               "train_episodes": 0, "dropped": len(drops), "success": None, "reasons": sorted({d.reason for d in drops})[:3]}
+        (outp / "results" / f"{key}.json").write_text(json.dumps(res))
+        return res
     run = outp / "runs" / key
     t0 = time.perf_counter()
     reports = train_episodes(eps, run, PolicyConfig.for_kind(policy), TrainConfig(epochs=epochs, seed=seed),
@@ -129,7 +135,6 @@ def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, e
         "train_s": train_s, "train_step_s": reports[0].seconds, "eval_s": eval_s, "success": success_rate(rows),
         "final_distance_mean": float(np.mean([r.final_distance for r in rows])), "rows": [r.to_dict() for r in rows],
     }
-    (outp / "results").mkdir(parents=True, exist_ok=True)
     (outp / "results" / f"{key}.json").write_text(json.dumps(res))
     return res
 
@@ -182,7 +187,9 @@ def report(out: Path, plots: Path | None, markdown: Path | None = None) -> None:
     from rich.table import Table
 
     console = Console(width=200)
-    res = load_results(out)
+    every = load_results(out)
+    res = [r for r in every if r["success"] is not None]  # trained and evaluated
+    no_data = {(r["variant"], r["task"], r["n_demos"]) for r in every if r["success"] is None}
     grid = [r for r in res if r["n_demos"] == N_DEMOS]
 
     def sel(rs, **kw):
@@ -201,7 +208,7 @@ def report(out: Path, plots: Path | None, markdown: Path | None = None) -> None:
             for v in VARIANTS:
                 vals = [r["success"] for r in sel(grid, task=task, policy=pol, variant=v)]
                 means[v] = np.mean(vals) if vals else None
-                cells.append(_stats(vals))
+                cells.append(_stats(vals) if vals or (v, task, N_DEMOS) not in no_data else "no data: every replay failed")
             ratio = "-" if not means["raw"] or means["paper"] is None else f"{means['paper'] / means['raw']:.2f}x"
             table.add_row(task, pol, *cells, ratio)
     console.print(table)
@@ -228,9 +235,9 @@ def report(out: Path, plots: Path | None, markdown: Path | None = None) -> None:
                            f"{np.median(cpu):.1f}" if cpu else "-",
                            f"{np.median([r['eval_s'] for r in rs]):.1f}", f"{np.mean([np.mean([x['steps'] for x in r['rows']]) for r in rs]):.0f}")
     console.print(t3)
-    console.print(f"{len(res)} jobs done of {len(all_jobs())}")
+    console.print(f"{len(every)} jobs done of {len(all_jobs())}")
     if markdown is not None:
-        markdown.write_text("\n".join(_markdown(t) for t in (table, t2, t3)) + f"\n{len(res)} of {len(all_jobs())} jobs done.\n")
+        markdown.write_text("\n".join(_markdown(t) for t in (table, t2, t3)) + f"\n{len(every)} of {len(all_jobs())} jobs done.\n")
         console.print(f"markdown tables: {markdown}")
     if plots is not None and res:
         _plots(res, plots)
@@ -324,6 +331,9 @@ def main() -> None:
                 futs = {pool.submit(run_job, str(out), *j, args.epochs): j for j in jobs}
                 for k, f in enumerate(as_completed(futs), 1):
                     r = f.result()
+                    if r["success"] is None:
+                        print(f"[{k}/{len(jobs)} {time.perf_counter() - t0:.0f} s] {r['key']}: no data, all {r['dropped']} replays failed", flush=True)
+                        continue
                     print(f"[{k}/{len(jobs)} {time.perf_counter() - t0:.0f} s] {r['key']}: success {100 * r['success']:.0f} %, "
                           f"train {r['train_s']:.1f} s, eval {r['eval_s']:.1f} s", flush=True)
     report(out, args.plots, args.markdown)
