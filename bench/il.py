@@ -33,6 +33,8 @@ import numpy as np
 TASKS = ("reach3", "push", "pick_place")
 VARIANTS = ("raw", "paper", "every-k", "awe")
 POLICIES = ("bc", "bc-chunk")
+EXTRA_POLICIES = ("bc-gmm",)
+"""Policies run only when asked (``--policies bc,bc-chunk,bc-gmm``); their rows join the tables."""
 SEEDS = (0, 1, 2)
 N_DEMOS = 25
 CURVE = (5, 10, 25, 50)
@@ -134,15 +136,15 @@ def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, e
     return res
 
 
-def all_jobs(grid_seeds=SEEDS) -> list[tuple[str, str, str, int, int]]:
+def all_jobs(grid_seeds=SEEDS, policies=POLICIES) -> list[tuple[str, str, str, int, int]]:
     """In priority order, so that a run cut short still holds whole comparisons: the headline
-    rows first (paper, both policies, every seed), then raw (the baseline), every-K and AWE
-    likewise, then the learning curve (bc-chunk, then bc)."""
+    rows first (paper, every policy, every seed), then raw (the baseline), every-K and AWE
+    likewise, then the learning curve (the last policy first: bc-chunk, then bc)."""
     jobs = []
     for variant in VARIANTS_BY_PRIORITY:
         for seed in grid_seeds:
-            jobs += [(variant, t, policy, seed, N_DEMOS) for policy in POLICIES[::-1] for t in TASKS]
-    for policy in POLICIES[::-1]:
+            jobs += [(variant, t, policy, seed, N_DEMOS) for policy in policies[::-1] for t in TASKS]
+    for policy in policies[::-1]:
         for seed in grid_seeds:
             jobs += [("paper", t, policy, seed, n) for n in CURVE if n != N_DEMOS for t in TASKS]
     return jobs
@@ -184,6 +186,7 @@ def report(out: Path, plots: Path | None, markdown: Path | None = None) -> None:
     console = Console(width=200)
     res = load_results(out)
     grid = [r for r in res if r["n_demos"] == N_DEMOS]
+    policies = _shown_policies(res)
 
     def sel(rs, **kw):
         return [r for r in rs if all(r[k] == v for k, v in kw.items())]
@@ -195,7 +198,7 @@ def report(out: Path, plots: Path | None, markdown: Path | None = None) -> None:
         table.add_column(v, justify="right")
     table.add_column("paper / raw", justify="right")
     for task in TASKS:
-        for pol in POLICIES:
+        for pol in policies:
             cells = []
             means = {}
             for v in VARIANTS:
@@ -212,7 +215,7 @@ def report(out: Path, plots: Path | None, markdown: Path | None = None) -> None:
     for n in CURVE:
         t2.add_column(f"{n} demos", justify="right")
     for task in TASKS:
-        for pol in POLICIES:
+        for pol in policies:
             t2.add_row(task, pol, *[_stats([r["success"] for r in sel(res, task=task, policy=pol, variant="paper", n_demos=n)]) for n in CURVE])
     console.print(t2)
 
@@ -220,7 +223,7 @@ def report(out: Path, plots: Path | None, markdown: Path | None = None) -> None:
     for c in ("task", "policy", "samples (25 demos)", "train s (median)", "train CPU s (median)", "eval s / 50 episodes (median)", "mean steps"):
         t3.add_column(c, justify="left" if c in ("task", "policy") else "right")
     for task in TASKS:
-        for pol in POLICIES:
+        for pol in policies:
             rs = sel(grid, task=task, policy=pol)
             if rs:
                 cpu = [c for c in (_train_cpu_s(out, r["key"]) for r in rs) if c is not None]
@@ -236,6 +239,11 @@ def report(out: Path, plots: Path | None, markdown: Path | None = None) -> None:
         _plots(res, plots)
 
 
+def _shown_policies(res: list[dict]) -> list[str]:
+    """The grid's policies, then any extra policy that has results."""
+    return list(POLICIES) + [p for p in EXTRA_POLICIES if any(r["policy"] == p for r in res)]
+
+
 def _plots(res: list[dict], folder: Path) -> None:
     import matplotlib
 
@@ -246,16 +254,17 @@ def _plots(res: list[dict], folder: Path) -> None:
     fig, axes = plt.subplots(1, len(TASKS), figsize=(13, 3.8), sharey=True)
     colours = {"raw": "#888888", "paper": "#d95f02", "every-k": "#1b9e77", "awe": "#7570b3"}
     width = 0.2
+    policies = _shown_policies(res)
     for ax, task in zip(axes, TASKS):
         for j, v in enumerate(VARIANTS):
-            for i, pol in enumerate(POLICIES):
+            for i, pol in enumerate(policies):
                 vals = [r["success"] for r in res if r["task"] == task and r["policy"] == pol and r["variant"] == v and r["n_demos"] == N_DEMOS]
                 if not vals:
                     continue
                 x = i + (j - 1.5) * width
                 ax.bar(x, 100 * np.mean(vals), width, color=colours[v], label=v if i == 0 else None)
                 ax.errorbar(x, 100 * np.mean(vals), yerr=[[100 * (np.mean(vals) - min(vals))], [100 * (max(vals) - np.mean(vals))]], color="k", capsize=2, lw=1)
-        ax.set_xticks(range(len(POLICIES)), POLICIES)
+        ax.set_xticks(range(len(policies)), policies)
         ax.set_title(task)
         ax.set_ylim(0, 105)
         ax.axhline(90 if task != "pick_place" else 80, color="k", ls=":", lw=0.8)
@@ -268,7 +277,7 @@ def _plots(res: list[dict], folder: Path) -> None:
 
     fig, axes = plt.subplots(1, len(TASKS), figsize=(13, 3.5), sharey=True)
     for ax, task in zip(axes, TASKS):
-        for pol, ls in zip(POLICIES, ("-", "--")):
+        for pol, ls in zip(policies, ("-", "--", "-.")):
             xs, ms, lo, hi = [], [], [], []
             for n in CURVE:
                 vals = [r["success"] for r in res if r["task"] == task and r["policy"] == pol and r["variant"] == "paper" and r["n_demos"] == n]
@@ -300,6 +309,7 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=100)
     ap.add_argument("--report-only", action="store_true")
     ap.add_argument("--data-only", action="store_true", help="prepare datasets and learning data, train nothing")
+    ap.add_argument("--policies", default=",".join(POLICIES), help=f"comma list of policies to run, of {', '.join(POLICIES + EXTRA_POLICIES)}")
     ap.add_argument("--only", default="", help="comma list of job-key substrings to run (e.g. paper-reach3)")
     ap.add_argument("--plots", type=Path, default=Path(__file__).resolve().parents[1] / "docs" / "img")
     ap.add_argument("--markdown", type=Path, default=None, help="also write the tables as Markdown here")
@@ -316,7 +326,11 @@ def main() -> None:
         print(f"data ready ({time.perf_counter() - t0:.0f} s)", flush=True)
         if not args.data_only:
             done = {r["key"] for r in load_results(out)}
-            jobs = [j for j in all_jobs() if job_key(*j) not in done]
+            policies = tuple(p for p in args.policies.split(",") if p)
+            unknown = set(policies) - set(POLICIES + EXTRA_POLICIES)
+            if unknown:
+                ap.error(f"unknown policies {', '.join(sorted(unknown))}; choose from {', '.join(POLICIES + EXTRA_POLICIES)}.")
+            jobs = [j for j in all_jobs(policies=policies) if job_key(*j) not in done]
             if args.only:
                 jobs = [j for j in jobs if any(s in job_key(*j) for s in args.only.split(","))]
             t0 = time.perf_counter()

@@ -5,6 +5,7 @@ Real MuJoCo replays, real torch training on a tiny synthetic dataset, real files
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -183,3 +184,111 @@ def test_cli_train_eval_and_missing_torch(demos, tmp_path):
     no_torch = "import sys; sys.modules['torch'] = None; from ardemo.cli import main; sys.argv = ['ardemo'] + sys.argv[1:]; main()"
     r = subprocess.run([sys.executable, "-c", no_torch, "train", str(proc.path), "--out", str(tmp_path / "nt")], capture_output=True, text=True, env=env)
     assert r.returncode == 1 and "pip install -e '.[learn]'" in r.stderr and r.stderr.strip().count("\n") == 0
+
+
+# --- bc-gmm: the mixture head over the chunk, phase inputs, approach labels ---
+
+from ardemo.learn import gmm  # noqa: E402
+from ardemo.learn.phase import PhaseTracker, phase_features  # noqa: E402
+from ardemo.learn.train import approach_targets, key_steps  # noqa: E402
+
+
+def test_gmm_head_keeps_two_branches_apart_where_l2_averages_them():
+    """Half the labels say +1, half -1 for the same input: the mixture's committed mode is one
+    of the branches, the L2 fit is their mean (the push failure of bc-chunk)."""
+    torch.manual_seed(0)
+    x = torch.zeros(256, 3)
+    y = torch.where(torch.arange(256)[:, None, None] % 2 == 0, 1.0, -1.0).expand(256, 2, 7).contiguous()
+    g = torch.zeros(256, 2)
+    heads = {"nll": torch.nn.Linear(3, gmm.output_dim(2, 2)), "wta": torch.nn.Linear(3, gmm.output_dim(2, 2)), "l2": torch.nn.Linear(3, 2 * 7)}
+    for name, net in heads.items():
+        opt = torch.optim.Adam(net.parameters(), lr=0.05)
+        for _ in range(300):
+            out = net(x)
+            loss = torch.mean((out.reshape(-1, 2, 7) - y) ** 2) if name == "l2" else getattr(gmm, name)(out, y, g, 2, 2)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    with torch.no_grad():
+        for name in ("nll", "wta"):
+            mu, grip, k = gmm.decode(heads[name](x[:1]).numpy()[0], 2, 2)
+            assert mu.shape == (2, 7) and grip.shape == (2,) and k in (0, 1)
+            assert np.all(np.abs(np.abs(mu) - 1.0) < 0.15), name  # a branch (wta: 0.9 with its 5 % relaxation), not the mean
+        l2 = heads["l2"](x[:1]).numpy().reshape(2, 7)
+    assert np.all(np.abs(l2) < 0.1)
+
+
+def test_phase_tracker_matches_the_training_flags():
+    spec = spec_for("pick_place")
+    rng = np.random.default_rng(0)
+    n = 40
+    obs = rng.normal(size=(n, spec.obs_dim)) * 1e-3
+    sl = spec.obs_slices()["block_pos"]
+    obs[:, sl] = [0.6, 0.0, 0.42]
+    obs[15:, sl.start] += 0.02  # pushed 2 cm at step 15
+    obs[25:, sl.start + 2] += 0.05  # lifted at step 25
+    cmd = -np.ones(n)
+    cmd[10:30] = 1.0  # closed 10..29, opened at 30
+    feats = phase_features(spec, obs, cmd)
+    tr = PhaseTracker(spec)
+    live = []
+    for k in range(n):
+        live.append(tr.features(obs[k]))
+        tr.commanded(cmd[k])
+    np.testing.assert_array_equal(feats, np.array(live))
+    assert feats[10].tolist() == [0, 0, 0, 0] and feats[11].tolist() == [1, 0, 0, 0]
+    assert feats[15, 2] == 1 and feats[25, 3] == 1 and feats[30, 1] == 0 and feats[31, 1] == 1 and feats[-1].tolist() == [1, 1, 1, 1]
+    assert phase_features(spec_for("reach3"), np.zeros((5, spec_for("reach3").obs_dim)), -np.ones(5)).shape == (5, 0)
+
+
+def test_approach_labels_reach_the_key_pose_at_a_minimum_speed(learning):
+    """A target path that decelerates into every key pose (minimum jerk, as the demonstrator
+    moves): before a key the labels advance by max(demonstrated step, speed), stop at the key
+    pose, and past the key step are the demonstrated targets."""
+    e = learning[0][0]
+    keys = key_steps(e)
+    assert len(keys) == 3  # reach3: the three waypoint arrivals
+    n = len(e)
+    path, prev, val = np.zeros(n + 1), 0, 0.0
+    for c in [*keys.tolist(), n]:
+        tau = np.linspace(0.0, 1.0, c - prev + 1)
+        path[prev:c + 1] = val + 0.2 * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+        prev, val = c, val + 0.2
+    targets = np.repeat(e.targets[:1], n + 1, axis=0)
+    targets[:, 0] += path
+    le = dataclasses.replace(e, targets=targets)
+    speed = 0.01
+    lab = approach_targets(le, 8, speed)
+    base = targets[np.minimum(np.arange(n)[:, None] + np.arange(8)[None, :] + 1, n)]
+    np.testing.assert_allclose(lab[:, :, 1:], base[:, :, 1:])  # the path moves joint 0 only
+    c = int(keys[1])
+    for k in range(int(keys[0]), c):
+        m = min(8, c - k)
+        demo = np.diff(targets[k:k + m + 1, 0])
+        expect = np.minimum(targets[k, 0] + np.cumsum(np.maximum(demo, speed)), targets[c, 0])
+        np.testing.assert_allclose(lab[k, :m, 0], expect, atol=1e-12)
+        np.testing.assert_allclose(lab[k, m:], base[k, m:])
+    # three steps before the key the demonstration crawls on for three steps; the label arrives in one
+    assert lab[c - 3, 0, 0] == pytest.approx(targets[c, 0]) and base[c - 3, 0, 0] < targets[c, 0] - 1e-4
+
+
+def test_bc_gmm_trains_deterministically_acts_and_reloads(demos, tmp_path):
+    _, _, proc = demos
+    pol = PolicyConfig.for_kind("bc-gmm", modes=3, hidden=(64, 64))
+    assert pol.execution == "ensemble" and pol.phase and pol.loss == "wta" and pol.chunk >= 8
+    a = train_run(proc.path, tmp_path / "a", pol, TrainConfig(epochs=15, seed=2))
+    assert a.tasks[0].losses[-1] < a.tasks[0].losses[0]
+    b = train_from_config(a.run / "config.json", tmp_path / "b")
+    sa, sb = (torch.load(p / "reach3.pt", weights_only=True)["state_dict"] for p in (a.run, b.run))
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    loaded = load_policy(a.run, "reach3")
+    assert loaded.runner.cfg == pol
+    obs = np.zeros(loaded.spec.obs_dim)
+    chunk = loaded.runner.predict_chunk(obs)
+    assert chunk.shape == (pol.chunk, 8) and np.all(np.isfinite(chunk))
+    rows = evaluate(a.run, "reach3", episodes=2, seed=0, max_steps=40)
+    assert len(rows) == 2 and all(1 <= r.steps <= 40 for r in rows)
+    again = evaluate(b.run, "reach3", episodes=2, seed=0, max_steps=40)
+    assert [(r.final_distance, r.steps) for r in rows] == [(r.final_distance, r.steps) for r in again]
+    with pytest.raises(LearnError, match="belong to bc-gmm"):
+        PolicyConfig(kind="bc-chunk", chunk=8, modes=3)

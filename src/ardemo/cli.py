@@ -615,7 +615,7 @@ def _train_progress(bar: Progress):
 def train(
     dataset: Optional[Path] = typer.Argument(None, help="dataset folder (raw or processed demonstrations); not needed with --config"),
     out: Path = typer.Option(..., "--out", help="run folder to write (checkpoints, config.json, train_log.json)"),
-    policy: str = typer.Option("bc", "--policy", help="bc (MLP on the current observation) or bc-chunk (predicts a chunk of future actions)"),
+    policy: str = typer.Option("bc", "--policy", help="bc (MLP on the current observation), bc-chunk (predicts a chunk of future actions) or bc-gmm (a mixture over the chunk, mode committed per chunk, phase inputs)"),
     epochs: int = typer.Option(100, "--epochs", help="passes over the training samples"),
     seed: int = typer.Option(0, "--seed", help="seeds weight init and shuffling (same seed, same weights)"),
     accepted_only: bool = typer.Option(False, "--accepted-only", help="only episodes reviewed as accepted (default: accepted and unreviewed; rejected never)"),

@@ -48,7 +48,7 @@ from ..sim.criteria import sample_scene
 from ..sim.env import MAX_EPISODE_STEPS, FetchJointEnv
 from ..sim.scene import check_task
 from .errors import LearnError, require_torch
-from .policy import Normalization, PolicyConfig, PolicyRunner, make_network
+from .policy import Normalization, PolicyConfig, PolicyRunner, input_dim, make_network
 from .spec import GRIPPER_ACTION, Spec, spec_for
 from .train import RUN_FORMAT, read_config
 
@@ -114,13 +114,13 @@ def load_policy(run: str | os.PathLike[str], task: str) -> LoadedPolicy:
     spec = spec_for(task, float(ckpt["spec"].get("control_dt", 0.04)))
     spec.check_same(ckpt["spec"], where=f"the run {run}")
     policy = PolicyConfig.from_dict(ckpt["policy"])
-    net = make_network(policy, spec.obs_dim)
+    net = make_network(policy, input_dim(policy, spec))
     try:
         net.load_state_dict(ckpt["state_dict"])
     except (RuntimeError, KeyError):
         raise LearnError(f"the weights in {path} do not fit a {policy.kind} network; retrain the run.") from None
     net.eval()
-    runner = PolicyRunner(net=net, cfg=policy, norm=Normalization.from_dict(ckpt["norm"]))
+    runner = PolicyRunner(net=net, cfg=policy, norm=Normalization.from_dict(ckpt["norm"]), spec=spec)
     return LoadedPolicy(run=run, task=task, spec=spec, runner=runner, max_steps=int(ckpt["max_steps"]),
                         train_scenes=list(ckpt.get("train_scenes", [])))
 

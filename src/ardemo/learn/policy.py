@@ -15,6 +15,11 @@ step's error from being integrated into the next.
   action applied at step ``t`` is the weighted mean of every stored chunk's prediction for ``t``,
   weights ``exp(-m * i)`` with ``i = 0`` the oldest prediction; or with a **receding horizon**:
   predict, apply the first ``receding_steps`` actions open-loop, predict again.
+* ``bc-gmm``: the chunk as a **mixture of ``modes`` Gaussians** (:mod:`.gmm`) over the whole
+  chunk, trained by relaxed winner-takes-all (or likelihood); at run time the most probable component's chunk is committed and
+  executed with a receding horizon (ensembling would average the modes again). Its input adds the
+  phase flags of :mod:`.phase` (gripper closed so far, released, block moved, lifted) for push and
+  pick_place, so "before the grasp" and "after it" are different inputs.
 
 Needs PyTorch (the ``learn`` extra); :func:`~ardemo.learn.errors.require_torch` says what to
 install when it is missing.
@@ -28,10 +33,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import gmm
 from .errors import LearnError, require_torch
+from .phase import PhaseTracker, phase_dim
 from .spec import ACTION_DIM, GRIPPER_ACTION, Spec
 
-POLICIES: tuple[str, ...] = ("bc", "bc-chunk")
+POLICIES: tuple[str, ...] = ("bc", "bc-chunk", "bc-gmm")
+GMM_LOSSES: tuple[str, ...] = ("nll", "wta")
 EXECUTIONS: tuple[str, ...] = ("ensemble", "receding")
 OBS_STD_FLOOR = 1e-2
 """Smallest standard deviation an observation column is divided by (constant columns, e.g. an
@@ -45,12 +53,19 @@ class PolicyConfig:
     """What network and how it acts (stored with every checkpoint).
 
     Attributes:
-        kind: ``bc`` or ``bc-chunk``.
+        kind: ``bc``, ``bc-chunk`` or ``bc-gmm``.
         hidden: widths of the hidden layers (ReLU).
         chunk: actions predicted per observation (1 for ``bc``).
         execution: ``bc-chunk``: ``ensemble`` (temporal ensembling) or ``receding``.
         ensemble_decay: ``m`` of the ensembling weights ``exp(-m * i)``.
         receding_steps: ``receding``: actions applied before predicting again.
+        modes: ``bc-gmm``: mixture components over the chunk (1 for the others).
+        phase: the input adds the phase flags of :mod:`.phase` (``bc-gmm``'s default).
+        approach_speed: rad per step; ``bc-gmm`` training labels the steps before a gripper
+            change with a move towards the pose of the change at this speed at least
+            (:func:`ardemo.learn.train.approach_targets`; 0: the demonstrated labels).
+        loss: ``bc-gmm``: ``nll`` (the mixture's likelihood, :func:`ardemo.learn.gmm.nll`) or
+            ``wta`` (relaxed winner-takes-all, :func:`ardemo.learn.gmm.wta`).
     """
 
     kind: str = "bc"
@@ -59,6 +74,10 @@ class PolicyConfig:
     execution: str = "ensemble"
     ensemble_decay: float = 0.1
     receding_steps: int = 4
+    modes: int = 1
+    phase: bool = False
+    approach_speed: float = 0.0
+    loss: str = "nll"
 
     def __post_init__(self) -> None:
         if self.kind not in POLICIES:
@@ -69,11 +88,24 @@ class PolicyConfig:
             raise LearnError("a bc policy predicts one action per observation (chunk 1); use bc-chunk for chunks.")
         if self.kind == "bc-chunk" and (self.chunk < 2 or not 1 <= self.receding_steps <= self.chunk):
             raise LearnError("a bc-chunk policy needs a chunk of at least 2 actions and 1 <= receding steps <= chunk.")
+        if self.kind == "bc-gmm" and (self.modes < 1 or not 1 <= self.receding_steps <= self.chunk):
+            raise LearnError("a bc-gmm policy needs at least 1 mode and 1 <= receding steps <= chunk.")
+        if self.kind != "bc-gmm" and (self.modes != 1 or self.phase or self.approach_speed):
+            raise LearnError("modes, phase inputs and approach labels belong to bc-gmm policies.")
+        if self.loss not in GMM_LOSSES:
+            raise LearnError(f"unknown mixture loss {self.loss!r}; use {' or '.join(GMM_LOSSES)}.")
+        if self.approach_speed < 0:
+            raise LearnError("the approach speed must not be negative.")
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
 
     @classmethod
     def for_kind(cls, kind: str, **kwargs: Any) -> PolicyConfig:
-        """The default config of ``kind`` (``bc-chunk``: a chunk of 8 = 0.32 s at 25 Hz)."""
+        """The default config of ``kind`` (``bc-chunk``: a chunk of 8 = 0.32 s at 25 Hz;
+        ``bc-gmm``: :data:`GMM_DEFAULTS`, a chunk of 16 as 5 modes, 8 steps executed per
+        prediction, phase inputs, approach labels at 0.005 rad/step, winner-takes-all loss)."""
+        if kind == "bc-gmm":
+            for k, v in GMM_DEFAULTS.items():
+                kwargs.setdefault(k, v)
         if kind == "bc-chunk":
             kwargs.setdefault("chunk", 8)
         return cls(kind=kind, **kwargs)
@@ -89,6 +121,11 @@ class PolicyConfig:
             return cls(**{**d, "hidden": tuple(d["hidden"])})
         except (KeyError, TypeError):
             raise LearnError("the run's policy settings are malformed; retrain it.") from None
+
+
+GMM_DEFAULTS: dict[str, Any] = {"chunk": 16, "modes": 5, "phase": True, "execution": "ensemble", "receding_steps": 8, "approach_speed": 0.005, "loss": "wta"}
+"""``bc-gmm``'s defaults (:meth:`PolicyConfig.for_kind`), chosen on the first 30 evaluation scenes
+of the bench (docs/learning.md)."""
 
 
 @dataclass
@@ -124,43 +161,69 @@ class Normalization:
         return cls(**{k: np.asarray(d[k], dtype=np.float64) for k in ("obs_mean", "obs_std", "act_mean", "act_std")})
 
 
+def input_dim(cfg: PolicyConfig, spec: Spec) -> int:
+    """Width of the network's input: the spec's observation, plus the phase flags if ``cfg.phase``."""
+    return spec.obs_dim + (phase_dim(spec) if cfg.phase else 0)
+
+
 def make_network(cfg: PolicyConfig, obs_dim: int) -> Any:
-    """The MLP: obs_dim -> hidden... -> chunk * 8 outputs (normalised deltas, gripper logit)."""
+    """The MLP: obs_dim (:func:`input_dim`) -> hidden... -> chunk * 8 outputs (normalised deltas,
+    gripper logit), or ``bc-gmm``'s mixture (:func:`ardemo.learn.gmm.output_dim`)."""
     torch = require_torch()
     layers: list[Any] = []
     width = obs_dim
     for h in cfg.hidden:
         layers += [torch.nn.Linear(width, h), torch.nn.ReLU()]
         width = h
-    layers.append(torch.nn.Linear(width, cfg.chunk * ACTION_DIM))
+    out = gmm.output_dim(cfg.modes, cfg.chunk) if cfg.kind == "bc-gmm" else cfg.chunk * ACTION_DIM
+    layers.append(torch.nn.Linear(width, out))
     return torch.nn.Sequential(*layers)
 
 
 @dataclass
 class PolicyRunner:
-    """A trained network acting in closed loop on one episode at a time (numpy in, numpy out)."""
+    """A trained network acting in closed loop on one episode at a time (numpy in, numpy out).
+    ``spec``: the run's spec (needed for phase inputs)."""
 
     net: Any
     cfg: PolicyConfig
     norm: Normalization
+    spec: Spec | None = None
     _history: list[tuple[int, NDArray[np.float64]]] = field(default_factory=list)
     _plan: NDArray[np.float64] | None = None
     _t: int = 0
+    _phase: PhaseTracker | None = None
+    _phase_now: NDArray[np.float64] | None = None
+
+    def __post_init__(self) -> None:
+        if self.cfg.phase:
+            if self.spec is None:
+                raise LearnError("a policy with phase inputs needs its spec to act.")
+            self._phase = PhaseTracker(self.spec)
 
     def reset(self) -> None:
-        """Forget the previous episode's chunks."""
+        """Forget the previous episode's chunks (and phase)."""
         self._history.clear()
         self._plan = None
         self._t = 0
+        if self._phase is not None:
+            self._phase.reset()
 
     def predict_chunk(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
-        """(chunk, 8) for one observation: absolute joint targets (rad) and the gripper logit."""
+        """(chunk, 8) for one observation: absolute joint targets (rad) and the gripper logit
+        (``bc-gmm``: the most probable mode's chunk). With phase inputs, :meth:`act` supplies the
+        episode's phase; called directly, the phase is that of the current episode so far."""
         torch = require_torch()
         obs = np.asarray(obs, dtype=np.float64)
-        x = (obs - self.norm.obs_mean) / self.norm.obs_std
+        x = obs if self._phase is None else np.concatenate([obs, self._phase_now if self._phase_now is not None else self._phase.features(obs)])
+        x = (x - self.norm.obs_mean) / self.norm.obs_std
         with torch.no_grad():
-            y = self.net(torch.as_tensor(x, dtype=torch.float32)[None]).numpy().astype(np.float64)
-        y = y.reshape(self.cfg.chunk, ACTION_DIM)
+            out = self.net(torch.as_tensor(x, dtype=torch.float32)[None]).numpy().astype(np.float64)[0]
+        if self.cfg.kind == "bc-gmm":
+            mu, grip, _ = gmm.decode(out, self.cfg.modes, self.cfg.chunk)
+            y = np.concatenate([mu, grip[:, None]], axis=1)
+        else:
+            y = out.reshape(self.cfg.chunk, ACTION_DIM)
         y[:, :GRIPPER_ACTION] = obs[:GRIPPER_ACTION] + y[:, :GRIPPER_ACTION] * self.norm.act_std + self.norm.act_mean
         return y
 
@@ -170,6 +233,8 @@ class PolicyRunner:
         ``obs`` starts with the measured joints (the spec's first field)."""
         t = self._t
         self._t += 1
+        if self._phase is not None:
+            self._phase_now = self._phase.features(np.asarray(obs, dtype=np.float64))
         if self.cfg.chunk == 1:
             y = self.predict_chunk(obs)[0]
         elif self.cfg.execution == "receding":
@@ -186,4 +251,7 @@ class PolicyRunner:
         a = np.empty(ACTION_DIM)
         a[:GRIPPER_ACTION] = y[:GRIPPER_ACTION] - np.asarray(target, dtype=np.float64)
         a[GRIPPER_ACTION] = 1.0 if y[GRIPPER_ACTION] > 0 else -1.0
+        if self._phase is not None:
+            self._phase.commanded(a[GRIPPER_ACTION])
+            self._phase_now = None
         return a

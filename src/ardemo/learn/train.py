@@ -34,8 +34,10 @@ import numpy as np
 
 from ..dataset import Dataset
 from .data import Drop, LearningEpisode, build_learning_data, describe_drops
+from . import gmm
 from .errors import LearnError, require_torch
-from .policy import ACTION_DIM, GRIPPER_ACTION, Normalization, PolicyConfig, make_network
+from .phase import phase_features
+from .policy import ACTION_DIM, GRIPPER_ACTION, Normalization, PolicyConfig, input_dim, make_network
 from .spec import SPEC_VERSION, Spec
 
 RUN_FORMAT = "ardemo.learn.run/1"
@@ -136,6 +138,44 @@ def _chunk_labels(ep: LearningEpisode, chunk: int, lead: int = 0) -> tuple[np.nd
     return targets, grip
 
 
+def key_steps(ep: LearningEpisode) -> np.ndarray:
+    """Steps at which the demonstration reaches a key pose: gripper command changes and, for
+    reach3, the steps where another waypoint counts as reached (``progress`` changes)."""
+    keys = set((np.flatnonzero(np.diff(ep.actions[:, GRIPPER_ACTION]) != 0) + 1).tolist())
+    if "progress" in ep.spec.obs_slices():
+        prog = ep.spec.obs_field(ep.obs, "progress").sum(axis=1)
+        keys |= set((np.flatnonzero(np.diff(prog) > 0) + 1).tolist())
+    return np.array(sorted(keys), dtype=int)
+
+
+def approach_targets(ep: LearningEpisode, chunk: int, speed: float) -> np.ndarray:
+    """Chunk labels (T, chunk, 7) like :func:`_chunk_labels`' joint targets, except that before
+    each key pose (:func:`key_steps`) the labels move along the demonstrated target path towards
+    the key pose at ``speed`` rad per step at least (the demonstrated speed where faster), then
+    hold it until the key step; after the key step the demonstrated targets.
+
+    Why: people (and the minimum-jerk demonstrator) decelerate into a grasp or a waypoint, so
+    the last centimetres are labelled with near-zero moves and the closed loop comes to rest
+    just short of the pose (pick_place: 0.7-3 cm from the block with the fingers open). These
+    labels point at the key pose at a minimum speed instead."""
+    n = len(ep)
+    idx = np.arange(n)[:, None] + np.arange(chunk)[None, :]
+    out = ep.targets[np.minimum(idx + 1, n)].copy()
+    prev = 0
+    for c in key_steps(ep):
+        path = ep.targets[prev:c + 1]  # the target path from the previous key to this one
+        ds = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        arc = np.concatenate([[0.0], np.cumsum(ds)])
+        for k in range(prev, c):
+            j = k - prev
+            m = min(chunk, c - k)  # label steps k+1 .. k+m lie before or at the key step
+            step = np.maximum(ds[j:j + m], speed)
+            s = np.minimum(arc[j] + np.cumsum(step), arc[-1])
+            out[k, :m] = np.stack([np.interp(s, arc, path[:, q]) for q in range(path.shape[1])], axis=1)
+        prev = c
+    return out
+
+
 def active_steps(ep: LearningEpisode, idle_threshold: float, lead: int = 0, near_gripper_s: float = IDLE_KEEP_NEAR_GRIPPER_S) -> np.ndarray:
     """Mask (T,) of the steps training uses: every step where the commanded joint target moves
     by at least ``idle_threshold`` rad (L2 over the arm), the ``lead`` steps before a gripper
@@ -173,6 +213,8 @@ def _training_arrays(episodes: list[LearningEpisode], policy: PolicyConfig, trai
     masks = [active_steps(e, train.idle_threshold, train.gripper_lead) for e in episodes]
     obs = np.concatenate([e.obs[m] for e, m in zip(episodes, masks)])
     labels = [_chunk_labels(e, policy.chunk, train.gripper_lead) for e in episodes]
+    if policy.approach_speed > 0:
+        labels = [(approach_targets(e, policy.chunk, policy.approach_speed), g) for e, (_, g) in zip(episodes, labels)]
     targets = np.concatenate([t[m] for (t, _), m in zip(labels, masks)])
     grip = np.concatenate([g[m] for (_, g), m in zip(labels, masks)])
     joints = spec.obs_field(obs, "joints")
@@ -185,6 +227,9 @@ def _training_arrays(episodes: list[LearningEpisode], policy: PolicyConfig, trai
             ee_pos, ee_quat = kin.fk_many(q)
             obs_c.append(spec.with_arm(obs, q, ee_pos, ee_quat))
             joints_c.append(q)
+    if policy.phase:  # latched flags of each episode's own history; the same for every copy
+        ph = np.concatenate([phase_features(spec, e.obs, e.actions[:, GRIPPER_ACTION])[m] for e, m in zip(episodes, masks)])
+        obs_c = [np.concatenate([o, ph], axis=1) for o in obs_c]
     return np.stack(obs_c), targets, grip, np.stack(joints_c)
 
 
@@ -202,7 +247,10 @@ def train_policy(
     spec: Spec = episodes[0].spec
     obs_c, targets, grip, joints_c = _training_arrays(episodes, policy, train)
     rel = targets[None] - joints_c[:, :, None, :]  # (C, M, H, 7): next targets relative to the measured joints
-    norm = Normalization.fit(obs_c[0], rel[:, :, 0, :].reshape(-1, rel.shape[-1]), spec)
+    norm = Normalization.fit(obs_c[0][:, :spec.obs_dim], rel[:, :, 0, :].reshape(-1, rel.shape[-1]), spec)
+    extra = obs_c.shape[2] - spec.obs_dim  # phase flags (0/1): not scaled
+    norm.obs_mean = np.concatenate([norm.obs_mean, np.zeros(extra)])
+    norm.obs_std = np.concatenate([norm.obs_std, np.ones(extra)])
     x = (obs_c - norm.obs_mean) / norm.obs_std
     y = np.empty(rel.shape[:3] + (ACTION_DIM,))
     y[..., :GRIPPER_ACTION] = (rel - norm.act_mean) / norm.act_std
@@ -214,7 +262,7 @@ def train_policy(
     try:
         torch.manual_seed(train.seed)
         gen = torch.Generator().manual_seed(train.seed)
-        net = make_network(policy, spec.obs_dim)
+        net = make_network(policy, input_dim(policy, spec))
         X = torch.as_tensor(x, dtype=torch.float32)
         Y = torch.as_tensor(y, dtype=torch.float32)
         copies, m = X.shape[0], X.shape[1]
@@ -231,8 +279,11 @@ def train_policy(
                 idx = perm[b * train.batch_size:(b + 1) * train.batch_size]
                 c = which[idx]
                 xb, yb = X[c, idx], Y[c, idx]
-                out = net(xb).reshape(len(idx), policy.chunk, ACTION_DIM)
-                loss = torch.mean((out[..., :GRIPPER_ACTION] - yb[..., :GRIPPER_ACTION]) ** 2) + bce(out[..., GRIPPER_ACTION], yb[..., GRIPPER_ACTION])
+                if policy.kind == "bc-gmm":
+                    loss = (gmm.wta if policy.loss == "wta" else gmm.nll)(net(xb), yb[..., :GRIPPER_ACTION], yb[..., GRIPPER_ACTION], policy.modes, policy.chunk)
+                else:
+                    out = net(xb).reshape(len(idx), policy.chunk, ACTION_DIM)
+                    loss = torch.mean((out[..., :GRIPPER_ACTION] - yb[..., :GRIPPER_ACTION]) ** 2) + bce(out[..., GRIPPER_ACTION], yb[..., GRIPPER_ACTION])
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
