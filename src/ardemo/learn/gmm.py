@@ -11,9 +11,10 @@ density network (Bishop 1994) instead predicts ``K`` candidate chunks with a pro
 over the whole chunk (``H`` steps x 7 joint targets, normalised as in :mod:`.policy`, and the
 ``H`` gripper commands). One component is one coherent future (where the arm goes *and* when the
 fingers close), so at run time the policy **commits to a mode for the chunk**: it takes the most
-probable component's mean (deterministic; no sampling) and executes it with a receding horizon.
-Temporal ensembling across chunks would average the modes again, so ``bc-gmm`` uses
-``receding`` execution by default.
+probable component's mean (deterministic; no sampling): one coherent future, never the mean of
+two. The committed chunks are executed as ``bc-chunk``'s are; temporal ensembling (the default)
+averages successive committed chunks, which mostly come from the same component, and measured
+better than a receding horizon (docs/learning.md).
 
 Two losses train the same head: :func:`nll`, the mixture's likelihood with learned variances,
 and :func:`wta`, relaxed winner-takes-all (the hard-assignment limit with fixed equal

@@ -16,9 +16,10 @@ step's error from being integrated into the next.
   weights ``exp(-m * i)`` with ``i = 0`` the oldest prediction; or with a **receding horizon**:
   predict, apply the first ``receding_steps`` actions open-loop, predict again.
 * ``bc-gmm``: the chunk as a **mixture of ``modes`` Gaussians** (:mod:`.gmm`) over the whole
-  chunk, trained by relaxed winner-takes-all (or likelihood); at run time the most probable component's chunk is committed and
-  executed with a receding horizon (ensembling would average the modes again). Its input adds the
-  phase flags of :mod:`.phase` (gripper closed so far, released, block moved, lifted) for push and
+  chunk, trained by relaxed winner-takes-all (or likelihood); at run time the most probable
+  component's chunk is committed (never a mean of two components) and executed like
+  ``bc-chunk``'s, temporal ensembling by default (successive predictions mostly commit to the
+  same component; measured better than a receding horizon). Its input adds the phase flags of :mod:`.phase` (gripper closed so far, released, block moved, lifted) for push and
   pick_place, so "before the grasp" and "after it" are different inputs.
 
 Needs PyTorch (the ``learn`` extra); :func:`~ardemo.learn.errors.require_torch` says what to
@@ -56,7 +57,7 @@ class PolicyConfig:
         kind: ``bc``, ``bc-chunk`` or ``bc-gmm``.
         hidden: widths of the hidden layers (ReLU).
         chunk: actions predicted per observation (1 for ``bc``).
-        execution: ``bc-chunk``: ``ensemble`` (temporal ensembling) or ``receding``.
+        execution: ``bc-chunk``, ``bc-gmm``: ``ensemble`` (temporal ensembling) or ``receding``.
         ensemble_decay: ``m`` of the ensembling weights ``exp(-m * i)``.
         receding_steps: ``receding``: actions applied before predicting again.
         modes: ``bc-gmm``: mixture components over the chunk (1 for the others).
@@ -101,8 +102,8 @@ class PolicyConfig:
     @classmethod
     def for_kind(cls, kind: str, **kwargs: Any) -> PolicyConfig:
         """The default config of ``kind`` (``bc-chunk``: a chunk of 8 = 0.32 s at 25 Hz;
-        ``bc-gmm``: :data:`GMM_DEFAULTS`, a chunk of 16 as 5 modes, 8 steps executed per
-        prediction, phase inputs, approach labels at 0.005 rad/step, winner-takes-all loss)."""
+        ``bc-gmm``: :data:`GMM_DEFAULTS`, a chunk of 16 as 5 modes, temporal ensembling of the
+        committed chunks, phase inputs, approach labels at 0.005 rad/step, winner-takes-all loss)."""
         if kind == "bc-gmm":
             for k, v in GMM_DEFAULTS.items():
                 kwargs.setdefault(k, v)
