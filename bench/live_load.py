@@ -294,6 +294,79 @@ async def load(url: str, sessions: int, seconds: float, record: bool, max_in_fli
     return results
 
 
+PROBE_CODE = """
+import sys, time
+limit = float(sys.argv[1]) / 1000.0
+last = time.perf_counter()
+while True:
+    time.sleep(0.002)
+    now = time.perf_counter()
+    if now - last > limit:
+        print(f"{time.time() - (now - last):.3f} {1000.0 * (now - last):.1f}", flush=True)
+    last = now
+"""
+PROBE_MS = 20.0
+"""A wake-up of the probe process later than this counts as a machine stall."""
+
+
+def start_probe() -> subprocess.Popen:
+    """A process that only sleeps 2 ms at a time and reports every wake-up more than PROBE_MS
+    late: on a 2-core machine that is ~35 % busy, a sleeper is woken within a millisecond or two
+    unless the whole machine stalls (the hypervisor, the kernel), so its stalls tell skipped
+    frames the server caused from those the machine did."""
+    return subprocess.Popen([sys.executable, "-c", PROBE_CODE, str(PROBE_MS)], stdout=subprocess.PIPE, text=True)
+
+
+def stop_probe(probe: subprocess.Popen, t0: float, t1: float) -> list[tuple[float, float]]:
+    """(s into the stream, ms late) of the probe's stalls between unix times t0 and t1."""
+    probe.kill()
+    out, _ = probe.communicate()
+    stalls = []
+    for line in out.splitlines():
+        try:
+            at, ms = (float(x) for x in line.split())
+        except ValueError:
+            continue
+        if t0 <= at <= t1:
+            stalls.append((at - t0, ms))
+    return stalls
+
+
+def steal_ms() -> list[float]:
+    """Per CPU, the time (ms) the hypervisor has run something else while this VM's CPU wanted
+    to run (/proc/stat ``steal``): a process that stalls with no visible cause on this machine
+    often sat on a stolen CPU."""
+    out = []
+    with open("/proc/stat") as f:
+        for line in f:
+            if line.startswith("cpu") and line[3].isdigit():
+                out.append(float(line.split()[8]) * 1000.0 / TICK)
+    return out
+
+
+class StealSampler(threading.Thread):
+    """Samples :func:`steal_ms` every 0.1 s; ``events`` = (unix time, CPU, ms stolen since the
+    previous sample) for every increase."""
+
+    def __init__(self) -> None:
+        super().__init__(daemon=True)
+        self.events: list[tuple[float, int, float]] = []
+        self._done = threading.Event()
+
+    def run(self) -> None:
+        prev = steal_ms()
+        while not self._done.wait(0.1):
+            now = steal_ms()
+            t = time.time()
+            self.events += [(t, cpu, b - a) for cpu, (a, b) in enumerate(zip(prev, now)) if b > a]
+            prev = now
+
+    def stop(self) -> list[tuple[float, int, float]]:
+        self._done.set()
+        self.join()
+        return self.events
+
+
 def start_server(workers: int, switch: float, processes: int, src: str | None = None) -> tuple[subprocess.Popen, int, str]:
     ds = tempfile.mkdtemp(prefix="ardemo-bench-") + "/ds"
     env = dict(os.environ)
@@ -336,7 +409,15 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         def on_streamed() -> None:  # RSS while every take is still open (finalizing takes reads them)
             marks["rss_streamed"] = rss_mib(proc.pid)
 
-        res = run_client(load(url, sessions, seconds, record, max_in_flight, on_start, on_streamed))
+        probe = start_probe()
+        stealer = StealSampler()
+        stealer.start()
+        try:
+            res = run_client(load(url, sessions, seconds, record, max_in_flight, on_start, on_streamed))
+        finally:
+            t0 = marks.get("unix0", 0.0)
+            stalls = stop_probe(probe, t0, t0 + seconds)
+            stolen = [(t - t0, cpu, ms) for t, cpu, ms in stealer.stop() if t0 <= t <= t0 + seconds]
         measuring.clear()
         cpu1, wall1, mine1, psi1 = cpu_seconds(proc.pid), time.perf_counter(), time.process_time(), cpu_pressure_us()
         rss1 = rss_mib(proc.pid)
@@ -370,6 +451,8 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         "cpu_stall": float("nan") if psi0 is None or psi1 is None else 100.0 * (psi1 - psi0) / 1e6 / (wall1 - wall0),
         "dataset": ds,
         "started_unix": marks["unix0"],
+        "machine_stalls": stalls,
+        "stolen": stolen,
         "slow": sorted(x for r in res for x in r["slow"]),
         "skip_at": sorted(x for r in res for x in r["skip_at"]),
     }
@@ -390,6 +473,19 @@ def outliers(r: dict, top: int = 8) -> str:
             windows[int(t)] = windows.get(int(t), 0) + 1
         busiest = sorted(windows.items(), key=lambda kv: -kv[1])[:top]
         lines.append("  skipped frames by second into the stream: " + ", ".join(f"{w} s: {n}" for w, n in sorted(busiest)))
+        near = sum(1 for t in r["skip_at"] if any(abs(t - st) < 0.5 for st, _ in r["machine_stalls"]))
+        lines.append(f"  of the {len(r['skip_at'])} skipped frames, {near} fall within 0.5 s of a machine stall")
+    if r["stolen"]:
+        total = sum(ms for _, _, ms in r["stolen"])
+        if r["skip_at"]:
+            near = sum(1 for t in r["skip_at"] if any(abs(t - st) < 0.5 for st, _, _ in r["stolen"]))
+            lines.append(f"  of the {len(r['skip_at'])} skipped frames, {near} fall within 0.5 s of CPU time stolen by the hypervisor")
+        lines.append(f"  CPU time stolen by the hypervisor during the stream: {total:.0f} ms in {len(r['stolen'])} samples; largest: "
+                     + ", ".join(f"t={t:.1f} s cpu{c} {ms:.0f} ms" for t, c, ms in sorted(sorted(r["stolen"], key=lambda x: -x[2])[:top])))
+    if r["machine_stalls"]:
+        worst_stalls = sorted(r["machine_stalls"], key=lambda x: -x[1])[:top]
+        lines.append(f"  machine stalls (a sleeping probe process woken over {PROBE_MS:g} ms late): {len(r['machine_stalls'])}; worst: "
+                     + ", ".join(f"t={t:.1f} s {ms:.0f} ms" for t, ms in sorted(worst_stalls)))
     return "\n".join(lines) if len(lines) > 1 else ""
 
 
