@@ -297,6 +297,7 @@ def _plots(res: list[dict], folder: Path) -> None:
                 ax.plot(xs, ms, ls, marker="o", label=pol)
                 ax.fill_between(xs, lo, hi, alpha=0.2)
         ax.set_xscale("log")
+        ax.minorticks_off()  # only the curve's demonstration counts as ticks
         ax.set_xticks(CURVE, [str(c) for c in CURVE])
         ax.set_xlabel("processed demonstrations")
         ax.set_title(task)
