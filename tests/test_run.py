@@ -92,7 +92,10 @@ def test_a_dead_worker_fails_its_item_and_a_fresh_pool_finishes_the_job():
 
 CTRL_C_SCRIPT = textwrap.dedent(
     """
-    import json, os, sys, time
+    import json, os, signal, sys, time
+    # A job started in the background by a non-interactive shell (as a CI runner may start the
+    # suite) inherits SIGINT ignored; Ctrl-C from a terminal acts on the default handler.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     sys.path.insert(0, {tests!r})
     from ardemo.run import Cancelled, make_executor
     from test_run import slow
