@@ -2,6 +2,7 @@
 
     nice -n 15 .venv/bin/python bench/il_failures.py --out /tmp/ardemo-il-bench            # paper bc-chunk, seed 0
     .venv/bin/python bench/il_failures.py --out /tmp/ardemo-il-bench --variant raw --policy bc
+    .venv/bin/python bench/il_failures.py --out DIR --policy bc-gmm --tasks reach3,pick_place   # -> il_failures_bc-gmm.png
 
 Re-runs the evaluation of one bench run per task (the same 50 scenes, evaluation seed 1000, so
 the verdicts must equal the bench's: checked, and a mismatch is reported), turns every rollout
@@ -108,6 +109,7 @@ def main() -> None:
     ap.add_argument("--policy", default="bc-chunk")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--episodes", type=int, default=il.EVAL_EPISODES)
+    ap.add_argument("--tasks", default=",".join(il.TASKS), help="comma list of tasks to analyse")
     ap.add_argument("--plots", type=Path, default=Path(__file__).resolve().parents[1] / "docs" / "img")
     args = ap.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -119,7 +121,7 @@ def main() -> None:
     for c in ("task", "success", "failure class", "episodes", "median final distance cm"):
         table.add_column(c, justify="left" if c in ("task", "failure class") else "right")
     traces = {}
-    for task in il.TASKS:
+    for task in [t for t in args.tasks.split(",") if t]:
         key = il.job_key(args.variant, task, args.policy, args.seed, il.N_DEMOS)
         run = args.out / "runs" / key
         if not run.exists():
@@ -141,7 +143,8 @@ def main() -> None:
             table.add_row("", "", cls, str(cnt), f"{np.median(d):.1f}")
     console.print(table)
     if traces:
-        _plot(traces, args.plots / "il_failures.png", f"{args.variant} {args.policy}, seed {args.seed}")
+        name = "il_failures.png" if args.policy == "bc-chunk" else f"il_failures_{args.policy}.png"
+        _plot(traces, args.plots / name, f"{args.variant} {args.policy}, seed {args.seed}")
 
 
 def _plot(traces: dict[str, list[dict]], path: Path, what: str) -> None:

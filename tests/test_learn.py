@@ -239,6 +239,35 @@ def test_phase_tracker_matches_the_training_flags():
     assert feats[10].tolist() == [0, 0, 0, 0] and feats[11].tolist() == [1, 0, 0, 0]
     assert feats[15, 2] == 1 and feats[25, 3] == 1 and feats[30, 1] == 0 and feats[31, 1] == 1 and feats[-1].tolist() == [1, 1, 1, 1]
     assert phase_features(spec_for("reach3"), np.zeros((5, spec_for("reach3").obs_dim)), -np.ones(5)).shape == (5, 0)
+    high = phase_features(spec, obs, cmd, lifted_m=0.06)  # bc-gmm's lift flag height is a setting: 5 cm is not 6
+    tr = PhaseTracker(spec, lifted_m=0.06)
+    live = []
+    for k in range(n):
+        live.append(tr.features(obs[k]))
+        tr.commanded(cmd[k])
+    np.testing.assert_array_equal(high, np.array(live))
+    assert not high[:, 3].any() and np.array_equal(high[:, :3], feats[:, :3])
+
+
+def test_shared_gripper_is_one_logit_per_step_trained_on_every_sample():
+    """With ``shared_gripper`` every component decodes the same gripper logits, and the
+    winner-takes-all loss trains them at full weight whichever component wins (per-component
+    logits get the 5 % relaxation weight where their component loses: pick_place opened
+    mid-carry when such a component was committed)."""
+    k, h = 3, 4
+    assert gmm.output_dim(k, h, shared_gripper=True) == gmm.output_dim(k, h) - (k - 1) * h
+    torch.manual_seed(0)
+    out = torch.randn(16, gmm.output_dim(k, h, shared_gripper=True), requires_grad=True)
+    y, g = torch.randn(16, h, 7), (torch.rand(16, h) > 0.5).float()
+    gmm.wta(out, y, g, k, h, shared_gripper=True).backward()
+    logits = out[:, -h:]
+    expect = torch.autograd.grad(torch.nn.functional.binary_cross_entropy_with_logits(logits, g, reduction="none").mean(dim=1).mean(), out)[0]
+    np.testing.assert_allclose(out.grad[:, -h:].numpy(), expect[:, -h:].numpy(), rtol=1e-5, atol=1e-7)
+    for i in range(3):
+        grips = gmm.split(out.detach().numpy()[i:i + 1], k, h, shared_gripper=True)[3]
+        assert np.all(grips[0] == grips[0, :1])
+        _, grip, _ = gmm.decode(out.detach().numpy()[i], k, h, shared_gripper=True)
+        np.testing.assert_array_equal(grip, out.detach().numpy()[i, -h:])
 
 
 def test_approach_labels_reach_the_key_pose_at_a_minimum_speed(learning):
@@ -292,3 +321,5 @@ def test_bc_gmm_trains_deterministically_acts_and_reloads(demos, tmp_path):
     assert [(r.final_distance, r.steps) for r in rows] == [(r.final_distance, r.steps) for r in again]
     with pytest.raises(LearnError, match="belong to bc-gmm"):
         PolicyConfig(kind="bc-chunk", chunk=8, modes=3)
+    with pytest.raises(LearnError, match="belong to bc-gmm"):
+        PolicyConfig(kind="bc-chunk", chunk=8, shared_gripper=True)

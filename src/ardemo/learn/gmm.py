@@ -25,6 +25,13 @@ sharply as L2 does and is ``bc-gmm``'s default (measured in docs/learning.md).
 Network output layout per observation (``K`` modes, ``H`` steps, ``J = 7``)::
 
     [ K mixture logits | K*H*J means | K*H*J log-stds | K*H gripper logits ]
+
+or, with a **shared gripper** (``shared_gripper=True``, ``bc-gmm``'s default since issue 10's
+last round), ``H`` gripper logits common to every component instead of ``K*H``. Per-component
+gripper logits are trained (almost) only on the samples their component wins, so a component
+picked in a state it rarely wins there (pick_place: the approach component chosen again while
+the block is held) carries untrained logits near 0 and the fingers open mid-carry; a shared
+gripper is trained on every sample (the mixture factorises: p = p(gripper) * sum_k pi_k N_k).
 """
 
 from __future__ import annotations
@@ -44,14 +51,15 @@ LOG_STD_MAX = 2.0
 finite where the demonstrations agree exactly (the final hold)."""
 
 
-def output_dim(modes: int, chunk: int) -> int:
+def output_dim(modes: int, chunk: int, shared_gripper: bool = False) -> int:
     """Width of the network's last layer for ``modes`` components over ``chunk`` steps."""
-    return modes * (1 + 2 * chunk * JOINTS + chunk)
+    return modes * (1 + 2 * chunk * JOINTS) + (chunk if shared_gripper else modes * chunk)
 
 
-def split(out: Any, modes: int, chunk: int) -> tuple[Any, Any, Any, Any]:
+def split(out: Any, modes: int, chunk: int, shared_gripper: bool = False) -> tuple[Any, Any, Any, Any]:
     """``out`` (B, output_dim) -> mixture logits (B, K), means (B, K, H, J), log-stds (B, K, H, J)
-    (clamped) and gripper logits (B, K, H). Works on torch tensors and numpy arrays."""
+    (clamped) and gripper logits (B, K, H; with ``shared_gripper`` the same H logits for every
+    component). Works on torch tensors and numpy arrays."""
     b = out.shape[0]
     n = chunk * JOINTS
     i = 0
@@ -61,17 +69,21 @@ def split(out: Any, modes: int, chunk: int) -> tuple[Any, Any, Any, Any]:
     i += modes * n
     raw = out[:, i:i + modes * n].reshape(b, modes, chunk, JOINTS)
     i += modes * n
-    grip = out[:, i:i + modes * chunk].reshape(b, modes, chunk)
+    if shared_gripper:
+        g = out[:, i:i + chunk][:, None]
+        grip = g.expand(b, modes, chunk) if hasattr(g, "expand") else np.broadcast_to(g, (b, modes, chunk))
+    else:
+        grip = out[:, i:i + modes * chunk].reshape(b, modes, chunk)
     log_std = raw.clamp(LOG_STD_MIN, LOG_STD_MAX) if hasattr(raw, "clamp") else np.clip(raw, LOG_STD_MIN, LOG_STD_MAX)
     return logits, mu, log_std, grip
 
 
-def nll(out: Any, targets: Any, gripper: Any, modes: int, chunk: int) -> Any:
+def nll(out: Any, targets: Any, gripper: Any, modes: int, chunk: int, shared_gripper: bool = False) -> Any:
     """Mean negative log-likelihood per chunk step of ``targets`` (B, H, J; normalised) and
     ``gripper`` (B, H; 0 open / 1 closed) under the mixture ``out`` predicts (a torch scalar).
     Divided by ``H`` so its scale does not grow with the chunk."""
     torch = require_torch()
-    logits, mu, log_std, grip = split(out, modes, chunk)
+    logits, mu, log_std, grip = split(out, modes, chunk, shared_gripper)
     y = targets[:, None]  # (B, 1, H, J)
     z = (y - mu) * torch.exp(-log_std)
     gauss = -0.5 * z.pow(2) - log_std - 0.5 * math.log(2 * math.pi)  # (B, K, H, J)
@@ -82,15 +94,17 @@ def nll(out: Any, targets: Any, gripper: Any, modes: int, chunk: int) -> Any:
     return -torch.logsumexp(log_mix + comp, dim=1).mean() / chunk
 
 
-def wta(out: Any, targets: Any, gripper: Any, modes: int, chunk: int, relax: float = 0.05) -> Any:
+def wta(out: Any, targets: Any, gripper: Any, modes: int, chunk: int, relax: float = 0.05, shared_gripper: bool = False) -> Any:
     """Relaxed winner-takes-all loss (multiple-choice learning; Rupprecht et al. 2017) for the
     same output layout: per sample the component whose chunk is closest (squared error of the
     normalised targets + gripper BCE) gets weight ``1 - relax``, the others ``relax / (K - 1)``;
     plus the cross-entropy of the mixture logits against the winner. It is the hard-assignment
     limit of :func:`nll` with equal, fixed variances: the means are fitted as sharply as by L2,
-    yet each branch of the demonstrations keeps its own component. The log-stds are not used."""
+    yet each branch of the demonstrations keeps its own component. The log-stds are not used.
+    With ``shared_gripper`` the gripper term is equal for every component: it does not change
+    the winner and is trained on every sample at full weight."""
     torch = require_torch()
-    logits, mu, _, grip = split(out, modes, chunk)
+    logits, mu, _, grip = split(out, modes, chunk, shared_gripper)
     se = (targets[:, None] - mu).pow(2).mean(dim=(2, 3))  # (B, K)
     g = gripper[:, None].expand_as(grip)
     bce = torch.nn.functional.binary_cross_entropy_with_logits(grip, g, reduction="none").mean(dim=2)
@@ -101,9 +115,9 @@ def wta(out: Any, targets: Any, gripper: Any, modes: int, chunk: int, relax: flo
     return (w * err).sum(dim=1).mean() + torch.nn.functional.cross_entropy(logits, win)
 
 
-def decode(out: NDArray[np.float64], modes: int, chunk: int) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+def decode(out: NDArray[np.float64], modes: int, chunk: int, shared_gripper: bool = False) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
     """The committed chunk of one observation's output ``out`` (output_dim,): the most probable
     component's means (H, J; normalised) and gripper logits (H,), and which component it was."""
-    logits, mu, _, grip = split(np.asarray(out)[None], modes, chunk)
+    logits, mu, _, grip = split(np.asarray(out)[None], modes, chunk, shared_gripper)
     k = int(np.argmax(logits[0]))
     return mu[0, k], grip[0, k], k

@@ -9,7 +9,8 @@ flags (0/1, not normalised) to its input, derived only from what a real Fetch kn
     ``closed``       the gripper has been commanded closed at some earlier step of this episode
     ``released``     it has been commanded open again after that (pick_place: the place is done)
     ``moved``        the block is, or has been, more than :data:`MOVED_M` from its start position
-    ``lifted``       the block is, or has been, more than :data:`LIFTED_M` above its start height
+    ``lifted``       the block is, or has been, more than ``lifted_m`` above its start height
+                     (:data:`LIFTED_M` unless the policy says otherwise)
     ===============  =============================================================================
 
 The flags are latched (once set they stay set), so they count phases, not the current state.
@@ -32,7 +33,8 @@ PHASE_NAMES: tuple[str, ...] = ("closed", "released", "moved", "lifted")
 MOVED_M = 0.01
 """m: block displacement from its start that counts as "moved" (push: a leg has begun)."""
 LIFTED_M = 0.02
-"""m: block height above its start that counts as "lifted" (pick_place)."""
+"""m: default block height above its start that counts as "lifted" (pick_place); runs store
+their own (``PolicyConfig.lift_flag_m``; old runs: this)."""
 
 
 def phase_dim(spec: Spec) -> int:
@@ -40,10 +42,11 @@ def phase_dim(spec: Spec) -> int:
     return len(PHASE_NAMES) if "block_pos" in spec.obs_slices() else 0
 
 
-def phase_features(spec: Spec, obs: NDArray[np.float64], gripper_cmd: NDArray[np.float64]) -> NDArray[np.float64]:
+def phase_features(spec: Spec, obs: NDArray[np.float64], gripper_cmd: NDArray[np.float64], lifted_m: float = LIFTED_M) -> NDArray[np.float64]:
     """(T, phase_dim) latched flags for one episode: observations ``obs`` (T, D) and the gripper
     command executed at each step ``gripper_cmd`` (T,; +1 close, -1 open). Step ``k``'s flags use
-    the commands of steps ``< k`` and the observations ``<= k``."""
+    the commands of steps ``< k`` and the observations ``<= k``; ``lifted_m``: m, the block
+    height above its start that sets ``lifted``."""
     n = len(obs)
     if phase_dim(spec) == 0:
         return np.zeros((n, 0))
@@ -54,7 +57,7 @@ def phase_features(spec: Spec, obs: NDArray[np.float64], gripper_cmd: NDArray[np
     block = spec.obs_field(obs, "block_pos")
     start = block[0]
     moved = np.maximum.accumulate(np.linalg.norm(block - start, axis=1) > MOVED_M)
-    lifted = np.maximum.accumulate(block[:, 2] - start[2] > LIFTED_M)
+    lifted = np.maximum.accumulate(block[:, 2] - start[2] > lifted_m)
     return np.stack([closed, released, moved, lifted], axis=1).astype(np.float64)
 
 
@@ -63,6 +66,7 @@ class PhaseTracker:
     """The flags of :func:`phase_features`, kept step by step in closed loop (one episode)."""
 
     spec: Spec
+    lifted_m: float = LIFTED_M
     _start: NDArray[np.float64] | None = None
     _flags: NDArray[np.float64] = field(default_factory=lambda: np.zeros(len(PHASE_NAMES)))
     _last_cmd: float = -1.0
@@ -86,7 +90,7 @@ class PhaseTracker:
             f[1] = 1.0
         if np.linalg.norm(block - self._start) > MOVED_M:
             f[2] = 1.0
-        if block[2] - self._start[2] > LIFTED_M:
+        if block[2] - self._start[2] > self.lifted_m:
             f[3] = 1.0
         return f.copy()
 

@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from . import gmm
 from .errors import LearnError, require_torch
-from .phase import PhaseTracker, phase_dim
+from .phase import LIFTED_M, PhaseTracker, phase_dim
 from .spec import ACTION_DIM, GRIPPER_ACTION, Spec
 
 POLICIES: tuple[str, ...] = ("bc", "bc-chunk", "bc-gmm")
@@ -65,6 +65,10 @@ class PolicyConfig:
         approach_speed: rad per step; ``bc-gmm`` training labels the steps before a gripper
             change with a move towards the pose of the change at this speed at least
             (:func:`ardemo.learn.train.approach_targets`; 0: the demonstrated labels).
+        shared_gripper: ``bc-gmm``: one gripper logit per chunk step for all components
+            instead of one per component (:mod:`.gmm`).
+        lift_flag_m: m; with phase inputs, the block height above its start that sets the
+            ``lifted`` flag (:mod:`.phase`).
         loss: ``bc-gmm``: ``nll`` (the mixture's likelihood, :func:`ardemo.learn.gmm.nll`) or
             ``wta`` (relaxed winner-takes-all, :func:`ardemo.learn.gmm.wta`).
     """
@@ -79,6 +83,8 @@ class PolicyConfig:
     phase: bool = False
     approach_speed: float = 0.0
     loss: str = "nll"
+    lift_flag_m: float = LIFTED_M
+    shared_gripper: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in POLICIES:
@@ -97,13 +103,18 @@ class PolicyConfig:
             raise LearnError(f"unknown mixture loss {self.loss!r}; use {' or '.join(GMM_LOSSES)}.")
         if self.approach_speed < 0:
             raise LearnError("the approach speed must not be negative.")
+        if self.kind != "bc-gmm" and (self.lift_flag_m != LIFTED_M or self.shared_gripper):
+            raise LearnError("the lift flag's height and a shared gripper belong to bc-gmm policies.")
+        if not self.lift_flag_m > 0:
+            raise LearnError("the lift flag's height must be positive.")
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
 
     @classmethod
     def for_kind(cls, kind: str, **kwargs: Any) -> PolicyConfig:
         """The default config of ``kind`` (``bc-chunk``: a chunk of 8 = 0.32 s at 25 Hz;
         ``bc-gmm``: :data:`GMM_DEFAULTS`, a chunk of 16 as 5 modes, temporal ensembling of the
-        committed chunks, phase inputs, approach labels at 0.005 rad/step, winner-takes-all loss)."""
+        committed chunks, phase inputs (lift flag at 5 cm), approach labels at 0.005 rad/step,
+        winner-takes-all loss, one gripper logit per step shared by the modes)."""
         if kind == "bc-gmm":
             for k, v in GMM_DEFAULTS.items():
                 kwargs.setdefault(k, v)
@@ -124,9 +135,12 @@ class PolicyConfig:
             raise LearnError("the run's policy settings are malformed; retrain it.") from None
 
 
-GMM_DEFAULTS: dict[str, Any] = {"chunk": 16, "modes": 5, "phase": True, "execution": "ensemble", "receding_steps": 8, "approach_speed": 0.005, "loss": "wta"}
+GMM_DEFAULTS: dict[str, Any] = {"chunk": 16, "modes": 5, "phase": True, "execution": "ensemble", "receding_steps": 8, "approach_speed": 0.005, "loss": "wta",
+                                "shared_gripper": True, "lift_flag_m": 0.05}
 """``bc-gmm``'s defaults (:meth:`PolicyConfig.for_kind`), chosen on the first 30 evaluation scenes
-of the bench (docs/learning.md)."""
+of the bench, training seed 0 (docs/learning.md). A run stores its settings, so runs trained before
+``shared_gripper`` and ``lift_flag_m`` were defaults load with what they were trained with (the
+dataclass defaults: per-component gripper logits, lift flag at 2 cm)."""
 
 
 @dataclass
@@ -176,7 +190,7 @@ def make_network(cfg: PolicyConfig, obs_dim: int) -> Any:
     for h in cfg.hidden:
         layers += [torch.nn.Linear(width, h), torch.nn.ReLU()]
         width = h
-    out = gmm.output_dim(cfg.modes, cfg.chunk) if cfg.kind == "bc-gmm" else cfg.chunk * ACTION_DIM
+    out = gmm.output_dim(cfg.modes, cfg.chunk, cfg.shared_gripper) if cfg.kind == "bc-gmm" else cfg.chunk * ACTION_DIM
     layers.append(torch.nn.Linear(width, out))
     return torch.nn.Sequential(*layers)
 
@@ -200,7 +214,7 @@ class PolicyRunner:
         if self.cfg.phase:
             if self.spec is None:
                 raise LearnError("a policy with phase inputs needs its spec to act.")
-            self._phase = PhaseTracker(self.spec)
+            self._phase = PhaseTracker(self.spec, lifted_m=self.cfg.lift_flag_m)
 
     def reset(self) -> None:
         """Forget the previous episode's chunks (and phase)."""
@@ -221,7 +235,7 @@ class PolicyRunner:
         with torch.no_grad():
             out = self.net(torch.as_tensor(x, dtype=torch.float32)[None]).numpy().astype(np.float64)[0]
         if self.cfg.kind == "bc-gmm":
-            mu, grip, _ = gmm.decode(out, self.cfg.modes, self.cfg.chunk)
+            mu, grip, _ = gmm.decode(out, self.cfg.modes, self.cfg.chunk, self.cfg.shared_gripper)
             y = np.concatenate([mu, grip[:, None]], axis=1)
         else:
             y = out.reshape(self.cfg.chunk, ACTION_DIM)

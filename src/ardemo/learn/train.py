@@ -228,7 +228,7 @@ def _training_arrays(episodes: list[LearningEpisode], policy: PolicyConfig, trai
             obs_c.append(spec.with_arm(obs, q, ee_pos, ee_quat))
             joints_c.append(q)
     if policy.phase:  # latched flags of each episode's own history; the same for every copy
-        ph = np.concatenate([phase_features(spec, e.obs, e.actions[:, GRIPPER_ACTION])[m] for e, m in zip(episodes, masks)])
+        ph = np.concatenate([phase_features(spec, e.obs, e.actions[:, GRIPPER_ACTION], policy.lift_flag_m)[m] for e, m in zip(episodes, masks)])
         obs_c = [np.concatenate([o, ph], axis=1) for o in obs_c]
     return np.stack(obs_c), targets, grip, np.stack(joints_c)
 
@@ -280,7 +280,8 @@ def train_policy(
                 c = which[idx]
                 xb, yb = X[c, idx], Y[c, idx]
                 if policy.kind == "bc-gmm":
-                    loss = (gmm.wta if policy.loss == "wta" else gmm.nll)(net(xb), yb[..., :GRIPPER_ACTION], yb[..., GRIPPER_ACTION], policy.modes, policy.chunk)
+                    loss = (gmm.wta if policy.loss == "wta" else gmm.nll)(net(xb), yb[..., :GRIPPER_ACTION], yb[..., GRIPPER_ACTION], policy.modes, policy.chunk,
+                                                                          shared_gripper=policy.shared_gripper)
                 else:
                     out = net(xb).reshape(len(idx), policy.chunk, ACTION_DIM)
                     loss = torch.mean((out[..., :GRIPPER_ACTION] - yb[..., :GRIPPER_ACTION]) ** 2) + bce(out[..., GRIPPER_ACTION], yb[..., GRIPPER_ACTION])
