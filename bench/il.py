@@ -340,7 +340,7 @@ def main() -> None:
                 ap.error(f"unknown policies {', '.join(sorted(unknown))}; choose from {', '.join(POLICIES + EXTRA_POLICIES)}.")
             jobs = [j for j in all_jobs(policies=policies) if job_key(*j) not in done]
             if args.only:
-                jobs = [j for j in jobs if any(s in job_key(*j) for s in args.only.split(","))]
+                jobs = [j for j in jobs if any(s in job_key(*j) for s in args.only.split(",") if s)]  # "" would match every key
             t0 = time.perf_counter()
             with ProcessPoolExecutor(max_workers=args.workers) as pool:
                 futs = {pool.submit(run_job, str(out), *j, args.epochs): j for j in jobs}

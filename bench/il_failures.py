@@ -102,6 +102,29 @@ def classify(task: str, r: dict) -> str:
     return "lifted, not placed"
 
 
+def release_summary(rs: list[dict]) -> str:
+    """pick_place: how many failures opened the gripper with the block more than 5 cm from the
+    goal (an early release), and the carry (control steps from the first close to the next open)
+    and the block's highest lift in those episodes against the successes'."""
+    def carry(r: dict) -> tuple[int, float] | None:
+        g = r["gripper"].astype(int)
+        ch = np.flatnonzero(np.diff(g) != 0) + 1
+        if len(ch) < 2:
+            return None
+        c, o = int(ch[0]), int(ch[1])
+        lift = float(np.max(r["block"][c:o + 1, 2]) - np.asarray(r["scene"]["block_pos"])[2])
+        away = np.linalg.norm(r["block"][min(o, len(r["block"]) - 1)] - np.asarray(r["scene"]["goal_pos"])) > 0.05
+        return (o - c, lift) if away or r["success"] else None
+
+    early = [c for r in rs if not r["success"] and (c := carry(r)) is not None]
+    ok = [c for r in rs if r["success"] and (c := carry(r)) is not None]
+    if not early or not ok:
+        return f"pick_place: {len(early)} failures opened the gripper more than 5 cm from the goal."
+    return (f"pick_place: {len(early)} of {sum(not r['success'] for r in rs)} failures opened the gripper more than 5 cm from the goal, "
+            f"after a carry of {np.median([c for c, _ in early]):.0f} steps (median; successes {np.median([c for c, _ in ok]):.0f}) "
+            f"with the block lifted {100 * np.median([x for _, x in early]):.1f} cm (successes {100 * np.median([x for _, x in ok]):.1f} cm).")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=Path("/tmp/ardemo-il-bench"))
@@ -142,6 +165,8 @@ def main() -> None:
             d = [100 * r["final_distance"] for r in fails if classify(task, r) == cls]
             table.add_row("", "", cls, str(cnt), f"{np.median(d):.1f}")
     console.print(table)
+    if "pick_place" in traces:
+        console.print(release_summary(traces["pick_place"]))
     if traces:
         name = "il_failures.png" if args.policy == "bc-chunk" else f"il_failures_{args.policy}.png"
         _plot(traces, args.plots / name, f"{args.variant} {args.policy}, seed {args.seed}")
