@@ -10,6 +10,14 @@ unanswered, the p50 / p99 / max frame -> reply latency, the CPU the server and t
 the RSS of the server and its workers over the stream (sampled every 30 s; growth = end of the
 stream - start, before the takes are finalized).
 
+Where a skipped frame comes from: the slowest replies and the skipped frames by time and
+session; for each skip, which sessions were slow just before it (one session: its connection;
+those of one worker: that worker; all: the event loop, the client or the machine); the server's
+own stall log (``ardemo.server.stalls``: every process holding its GIL or not running for more
+than ``HOLD_MS``, slow garbage collections; the bench sets ``ARDEMO_STALL_WATCH_MS``); the load
+client's own event-loop holds; major page faults of the server and of the client; and two
+witnesses of the machine: a probe process that only sleeps and the CPU time the hypervisor stole.
+
 ``--baseline-src DIR`` runs the same sweep, in this process and the same conditions, against the
 server of another source tree (e.g. an export of ``main``: ``git archive main | tar -x -C DIR``)
 and prints the ratios (this tree / baseline): on a shared machine absolute figures drift, ratios
@@ -26,6 +34,7 @@ import argparse
 import asyncio
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -60,8 +69,9 @@ srv.serve_forever(lambda info: print("PORT", info.port, flush=True))
 """
 
 
-def cpu_seconds(pid: int) -> float:
-    """utime + stime (s) of a process and all its descendants (the capture workers), from /proc."""
+def _tree_sum(pid: int, value) -> float:
+    """Sum of ``value(fields)`` over a process and all its descendants (the capture workers);
+    ``fields`` = the /proc/PID/stat fields after the command name (state, ppid, ...)."""
     stats: dict[int, tuple[int, float]] = {}
     for d in Path("/proc").iterdir():
         if not d.name.isdigit():
@@ -70,13 +80,25 @@ def cpu_seconds(pid: int) -> float:
             fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        stats[int(d.name)] = (int(fields[1]), (int(fields[11]) + int(fields[12])) / TICK)
+        stats[int(d.name)] = (int(fields[1]), value(fields))
     total, todo = 0.0, [pid]
     while todo:
         p = todo.pop()
         total += stats.get(p, (0, 0.0))[1]
         todo.extend(c for c, (ppid, _) in stats.items() if ppid == p)
     return total
+
+
+def cpu_seconds(pid: int) -> float:
+    """utime + stime (s) of a process and all its descendants (the capture workers), from /proc."""
+    return _tree_sum(pid, lambda f: (int(f[11]) + int(f[12])) / TICK)
+
+
+def major_faults(pid: int) -> int:
+    """Major page faults (pages read back from disk: with no swap, evicted code and file pages)
+    of a process and all its descendants, from /proc. A process that takes one stalls for the
+    disk read, milliseconds to tens of milliseconds."""
+    return int(_tree_sum(pid, lambda f: int(f[9])))
 
 
 def cpu_pressure_us() -> int | None:
@@ -176,12 +198,14 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
     payloads = frame_payloads(idx, int(HZ * 8))
     sent: dict[int, float] = {}
     lat: list[float] = []
+    sent_at: list[float] = []  # s into the stream each answered frame was sent (same order as lat)
     server_ms: list[float] = []
     errors = 0
     skipped = 0
     lost = 0  # answered out of order: a later frame's reply came first
     slow: list[tuple[float, int, float, float]] = []  # (s into the stream, session, latency ms, server ms) over SLOW_MS
     skip_at: list[float] = []  # s into the stream of each skipped frame
+    skips: list[tuple[float, int]] = []  # (s into the stream, session) of each skipped frame
     stream_t0 = 0.0
     async with websockets.connect(url, max_size=None, ping_interval=None, open_timeout=120) as ws:
         await ws.send(json.dumps({"type": "hello", "protocol": 1, "client": "headset", "device": f"bench-{idx}"}))
@@ -218,6 +242,7 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
                 t0 = sent.pop(seq - 60, None)
                 if t0 is not None:
                     lat.append(now - t0)
+                    sent_at.append(t0 - stream_t0)
                     server_ms.append(reply_server_ms(raw))
                     if now - t0 > SLOW_MS / 1000.0:
                         slow.append((t0 - stream_t0, idx, 1000.0 * (now - t0), server_ms[-1]))
@@ -241,6 +266,7 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
             if len(sent) >= max_in_flight:  # the page's rule: never more than 3 frames unanswered
                 skipped += 1
                 skip_at.append(time.perf_counter() - stream_t0)
+                skips.append((skip_at[-1], idx))
                 continue
             msg = payloads[(i + 60) % len(payloads)] % (i + 60, 1.0 + i / HZ)
             sent[i] = time.perf_counter()
@@ -255,8 +281,8 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
                     pass
             except asyncio.TimeoutError:
                 pass
-    result.update(offered=n_frames, sent=n_frames - skipped, skipped=skipped, answered=len(lat), dropped=len(sent) + lost, latencies=lat, server_ms=server_ms,
-                  errors=errors, slow=slow, skip_at=skip_at)
+    result.update(offered=n_frames, sent=n_frames - skipped, skipped=skipped, answered=len(lat), dropped=len(sent) + lost, latencies=lat, sent_at=sent_at, server_ms=server_ms,
+                  errors=errors, slow=slow, skip_at=skip_at, skips=skips)
 
 
 class Start:
@@ -274,7 +300,7 @@ class Start:
             await asyncio.sleep(1.0)  # let the server settle (flushes, GC) after the warm-up
             self.at = time.perf_counter() + 0.2
             if self.on_start is not None:
-                self.on_start()
+                self.on_start(self.at)
             self.event.set()
         await self.event.wait()
         return self.at
@@ -290,8 +316,25 @@ class Start:
 async def load(url: str, sessions: int, seconds: float, record: bool, max_in_flight: int, on_start=None, on_streamed=None) -> list[dict]:
     results = [dict() for _ in range(sessions)]
     start = Start(sessions, on_start, on_streamed)
+    holds: list[tuple[float, float]] = []
+    watch = asyncio.create_task(watch_client_loop(holds))
     await asyncio.gather(*(run_session(url, i, seconds, record, start, results[i], max_in_flight) for i in range(sessions)))
+    watch.cancel()
+    results[0]["holds"] = [(t - start.at, ms) for t, ms in holds if start.at and t >= start.at]
     return results
+
+
+async def watch_client_loop(holds: list[tuple[float, float]]) -> None:
+    """(perf_counter time, ms) of every wake-up of a 5-ms sleeper on the client's own event loop
+    more than HOLD_MS late: a stalled load client delays its sends and its reading of replies, and
+    then skips frames that the server answered in time."""
+    last = time.perf_counter()
+    while True:
+        await asyncio.sleep(0.005)
+        now = time.perf_counter()
+        if now - last - 0.005 > HOLD_MS / 1e3:
+            holds.append((last, 1e3 * (now - last - 0.005)))
+        last = now
 
 
 PROBE_CODE = """
@@ -305,6 +348,8 @@ while True:
         print(f"{time.time() - (now - last):.3f} {1000.0 * (now - last):.1f}", flush=True)
     last = now
 """
+HOLD_MS = 20.0
+"""A server process (event loop or capture worker) held this long is listed (its own log)."""
 PROBE_MS = 20.0
 """A wake-up of the probe process later than this counts as a machine stall."""
 
@@ -367,12 +412,60 @@ class StealSampler(threading.Thread):
         return self.events
 
 
+class FaultSampler(threading.Thread):
+    """Samples :func:`major_faults` of the server (and its workers) and of this load client every
+    0.5 s; ``events`` = (unix time, "server" or "client", faults since the previous sample)."""
+
+    def __init__(self, server_pid: int) -> None:
+        super().__init__(daemon=True)
+        self.pids = {"server": server_pid, "client": os.getpid()}
+        self.events: list[tuple[float, str, int]] = []
+        self._done = threading.Event()
+
+    def run(self) -> None:
+        prev = {k: major_faults(p) for k, p in self.pids.items()}
+        while not self._done.wait(0.5):
+            t = time.time()
+            for k, p in self.pids.items():
+                n = major_faults(p)
+                if n > prev[k]:
+                    self.events.append((t, k, n - prev[k]))
+                prev[k] = n
+
+    def stop(self) -> list[tuple[float, str, int]]:
+        self._done.set()
+        self.join()
+        return self.events
+
+
+STALL_RE = re.compile(r"stall at unix ([0-9.]+): pid (\d+)(?: \(([^)]*)\))?: (.*?)([0-9.]+) ms")
+
+
+def server_stalls(ds: str, t0: float, t1: float) -> list[tuple[float, str, float]]:
+    """(s into the stream, what, ms) of every stall the server's processes logged between unix
+    times t0 and t1 (``ardemo.server.stalls``: holds and slow garbage collections)."""
+    out = []
+    try:
+        text = Path(ds[: -len("/ds")] + "/server.log").read_text(errors="replace")
+    except OSError:
+        return out
+    for m in STALL_RE.finditer(text):
+        at = float(m.group(1))
+        if t0 <= at <= t1:
+            what = (m.group(3) or f"pid {m.group(2)}") + (" gc" if "garbage" in m.group(4) else "")
+            out.append((at - t0, what, float(m.group(5))))
+    return out
+
+
 def start_server(workers: int, switch: float, processes: int, src: str | None = None) -> tuple[subprocess.Popen, int, str]:
     ds = tempfile.mkdtemp(prefix="ardemo-bench-") + "/ds"
     env = dict(os.environ)
     if src:
         env["PYTHONPATH"] = str(Path(src) / "src") + os.pathsep + env.get("PYTHONPATH", "")
-    proc = subprocess.Popen([sys.executable, "-c", SERVER_CODE, ds, str(workers), str(switch), str(processes)], stdout=subprocess.PIPE, text=True, env=env)
+    env["ARDEMO_STALL_WATCH_MS"] = str(HOLD_MS)  # the server's processes log their own holds (ardemo.server.stalls)
+    log = open(ds[: -len("/ds")] + "/server.log", "w")
+    proc = subprocess.Popen([sys.executable, "-c", SERVER_CODE, ds, str(workers), str(switch), str(processes)], stdout=subprocess.PIPE, stderr=log, text=True, env=env)
+    log.close()
     line = proc.stdout.readline()
     if not line.startswith("PORT"):
         proc.kill()
@@ -402,8 +495,8 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         sampler = threading.Thread(target=sample_rss, daemon=True)
         sampler.start()
 
-        def on_start() -> None:
-            marks.update(unix0=time.time(), cpu0=cpu_seconds(proc.pid), wall0=time.perf_counter(), mine0=time.process_time(), psi0=cpu_pressure_us() or 0, rss0=rss_mib(proc.pid))
+        def on_start(at: float) -> None:  # at: perf_counter time the stream starts
+            marks.update(unix0=time.time() + at - time.perf_counter(), cpu0=cpu_seconds(proc.pid), wall0=time.perf_counter(), mine0=time.process_time(), psi0=cpu_pressure_us() or 0, rss0=rss_mib(proc.pid))
             measuring.set()
 
         def on_streamed() -> None:  # RSS while every take is still open (finalizing takes reads them)
@@ -412,12 +505,15 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         probe = start_probe()
         stealer = StealSampler()
         stealer.start()
+        faulter = FaultSampler(proc.pid)
+        faulter.start()
         try:
             res = run_client(load(url, sessions, seconds, record, max_in_flight, on_start, on_streamed))
         finally:
             t0 = marks.get("unix0", 0.0)
             stalls = stop_probe(probe, t0, t0 + seconds)
             stolen = [(t - t0, cpu, ms) for t, cpu, ms in stealer.stop() if t0 <= t <= t0 + seconds]
+            faults = [(t - t0, who, n) for t, who, n in faulter.stop() if t0 <= t <= t0 + seconds + 0.5]
         measuring.clear()
         cpu1, wall1, mine1, psi1 = cpu_seconds(proc.pid), time.perf_counter(), time.process_time(), cpu_pressure_us()
         rss1 = rss_mib(proc.pid)
@@ -453,8 +549,13 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         "started_unix": marks["unix0"],
         "machine_stalls": stalls,
         "stolen": stolen,
+        "faults": faults,
+        "server_stalls": server_stalls(ds, marks["unix0"], marks["unix0"] + seconds),
+        "client_holds": sorted(x for r in res for x in r.get("holds", [])),
+        "per_session": [(r["sent_at"], r["latencies"]) for r in res],
         "slow": sorted(x for r in res for x in r["slow"]),
         "skip_at": sorted(x for r in res for x in r["skip_at"]),
+        "skips": sorted(x for r in res for x in r["skips"]),
     }
 
 
@@ -482,11 +583,59 @@ def outliers(r: dict, top: int = 8) -> str:
             lines.append(f"  of the {len(r['skip_at'])} skipped frames, {near} fall within 0.5 s of CPU time stolen by the hypervisor")
         lines.append(f"  CPU time stolen by the hypervisor during the stream: {total:.0f} ms in {len(r['stolen'])} samples; largest: "
                      + ", ".join(f"t={t:.1f} s cpu{c} {ms:.0f} ms" for t, c, ms in sorted(sorted(r["stolen"], key=lambda x: -x[2])[:top])))
+    if r.get("faults"):
+        for who in ("server", "client"):
+            ev = [(t, n) for t, w, n in r["faults"] if w == who]
+            if ev:
+                line = f"  major page faults of the {who}{' and its workers' if who == 'server' else ''}: {sum(n for _, n in ev)} in {len(ev)} half-seconds: " + ", ".join(f"t={t:.1f} s {n}" for t, n in ev[:top])
+                if r["skip_at"]:
+                    near = sum(1 for t in r["skip_at"] if any(-0.6 < ft - t < 1.1 for ft, _ in ev))
+                    line += f"; {near} of the skipped frames fall within a second of one"
+                lines.append(line)
+    for key, name in (("server_stalls", "server processes held (their own log)"), ("client_holds", "load client's event loop held")):
+        ev = r.get(key) or []
+        if not ev:
+            continue
+        ms_of = (lambda e: e[-1])
+        worst_ev = sorted(ev, key=lambda e: -ms_of(e))[:top]
+        line = f"  {name} over {HOLD_MS:g} ms: {len(ev)}; worst: " + ", ".join(
+            f"t={e[0]:.1f} s {e[1] + ' ' if len(e) == 3 else ''}{ms_of(e):.0f} ms" for e in sorted(worst_ev))
+        if r["skip_at"]:
+            near = sum(1 for t in r["skip_at"] if any(e[0] - 0.05 <= t <= e[0] + ms_of(e) / 1e3 + 0.1 for e in ev))
+            line += f"; {near} of the {len(r['skip_at'])} skipped frames follow one"
+        lines.append(line)
+    for t, idx in skip_events(r.get("skips") or [])[:top]:
+        lines.append(f"  skip at t={t:.2f} s (session {idx}): " + skip_context(r, t))
     if r["machine_stalls"]:
         worst_stalls = sorted(r["machine_stalls"], key=lambda x: -x[1])[:top]
         lines.append(f"  machine stalls (a sleeping probe process woken over {PROBE_MS:g} ms late): {len(r['machine_stalls'])}; worst: "
                      + ", ".join(f"t={t:.1f} s {ms:.0f} ms" for t, ms in sorted(worst_stalls)))
     return "\n".join(lines) if len(lines) > 1 else ""
+
+
+def skip_events(skips: list[tuple[float, int]]) -> list[tuple[float, int]]:
+    """The first skip of each burst (skips less than 0.2 s apart are one event)."""
+    out: list[tuple[float, int]] = []
+    for t, idx in skips:
+        if not out or t - out[-1][0] > 0.2:
+            out.append((t, idx))
+    return out
+
+
+def skip_context(r: dict, t: float) -> str:
+    """Which sessions were slow just before a skip at ``t``: the worst latency of the frames each
+    session sent in the 0.12 s before it (one session alone: its connection or its take; the 4-6
+    of a worker: that worker; all: the event loop, the client or the machine)."""
+    worst = []
+    for idx, (sent_at, lat) in enumerate(r["per_session"]):
+        a = np.asarray(sent_at)
+        m = (a >= t - 0.12) & (a <= t)
+        if m.any():
+            worst.append((1e3 * float(np.max(np.asarray(lat)[m])), idx))
+    slow = sorted((w for w in worst if w[0] > HOLD_MS), reverse=True)
+    rest = max((w[0] for w in worst if w[0] <= HOLD_MS), default=float("nan"))
+    others = f"; the others at most {rest:.0f} ms" if np.isfinite(rest) else ""
+    return (", ".join(f"session {i} {ms:.0f} ms" for ms, i in slow) or "no session") + f" over {HOLD_MS:g} ms in the 0.12 s before" + others
 
 
 def _row(r: dict) -> list[str]:

@@ -40,6 +40,7 @@ from ..hands.calibration import Calibration
 from ..hands.frame import HandFrame
 from ..robot.ik import FetchIK
 from .errors import CaptureFailed
+from .stalls import watch_stalls
 
 log = logging.getLogger("ardemo.server")
 
@@ -142,6 +143,7 @@ def freeze_heap() -> None:
     is set up; objects created later are collected as usual."""
     gc.collect()
     gc.freeze()
+    watch_stalls()
 
 
 _libc: Any = None
