@@ -41,6 +41,7 @@ import sys
 import tempfile
 import threading
 import time
+import urllib.request
 from pathlib import Path
 from typing import Any
 
@@ -496,6 +497,7 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         sampler.start()
 
         def on_start(at: float) -> None:  # at: perf_counter time the stream starts
+            marks["placement"] = placement(port)
             marks.update(unix0=time.time() + at - time.perf_counter(), cpu0=cpu_seconds(proc.pid), wall0=time.perf_counter(), mine0=time.process_time(), psi0=cpu_pressure_us() or 0, rss0=rss_mib(proc.pid))
             measuring.set()
 
@@ -553,6 +555,7 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         "server_stalls": server_stalls(ds, marks["unix0"], marks["unix0"] + seconds),
         "client_holds": sorted(x for r in res for x in r.get("holds", [])),
         "per_session": [(r["sent_at"], r["latencies"]) for r in res],
+        "placement": marks.get("placement", {}),
         "slow": sorted(x for r in res for x in r["slow"]),
         "skip_at": sorted(x for r in res for x in r["skip_at"]),
         "skips": sorted(x for r in res for x in r["skips"]),
@@ -613,6 +616,17 @@ def outliers(r: dict, top: int = 8) -> str:
     return "\n".join(lines) if len(lines) > 1 else ""
 
 
+def placement(port: int) -> dict[int, str]:
+    """Session index -> where the server runs its IK (``server`` / ``worker N``), from
+    ``GET /api/state`` (each bench headset says hello as device ``bench-<index>``)."""
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/state", timeout=10) as r:
+            state = json.loads(r.read())
+    except (OSError, ValueError):
+        return {}
+    return {int(h["device"].split("-")[1]): h.get("process", "?") for h in state.get("headsets", []) if str(h.get("device", "")).startswith("bench-")}
+
+
 def skip_events(skips: list[tuple[float, int]]) -> list[tuple[float, int]]:
     """The first skip of each burst (skips less than 0.2 s apart are one event)."""
     out: list[tuple[float, int]] = []
@@ -623,19 +637,23 @@ def skip_events(skips: list[tuple[float, int]]) -> list[tuple[float, int]]:
 
 
 def skip_context(r: dict, t: float) -> str:
-    """Which sessions were slow just before a skip at ``t``: the worst latency of the frames each
-    session sent in the 0.12 s before it (one session alone: its connection or its take; the 4-6
-    of a worker: that worker; all: the event loop, the client or the machine)."""
+    """How slow each process's sessions were just before a skip at ``t``: per process (``server``
+    or ``worker N``), the worst and median of each session's worst latency of the frames it sent
+    in the 0.12 s before (one session alone: its connection or its take; one worker's: that
+    worker; all: the event loop, the client or the machine)."""
     worst = []
     for idx, (sent_at, lat) in enumerate(r["per_session"]):
         a = np.asarray(sent_at)
         m = (a >= t - 0.12) & (a <= t)
         if m.any():
             worst.append((1e3 * float(np.max(np.asarray(lat)[m])), idx))
-    slow = sorted((w for w in worst if w[0] > HOLD_MS), reverse=True)
-    rest = max((w[0] for w in worst if w[0] <= HOLD_MS), default=float("nan"))
-    others = f"; the others at most {rest:.0f} ms" if np.isfinite(rest) else ""
-    return (", ".join(f"session {i} {ms:.0f} ms" for ms, i in slow) or "no session") + f" over {HOLD_MS:g} ms in the 0.12 s before" + others
+    where = r.get("placement") or {}
+    groups: dict[str, list[tuple[float, int]]] = {}
+    for ms, i in worst:
+        groups.setdefault(where.get(i, "sessions"), []).append((ms, i))
+    return "; ".join(f"{name} (sessions {','.join(str(i) for _, i in sorted(g, key=lambda x: x[1]))}): "
+                     f"worst {max(g)[0]:.0f} ms, median {float(np.median([ms for ms, _ in g])):.0f} ms"
+                     for name, g in sorted(groups.items()))
 
 
 def _row(r: dict) -> list[str]:

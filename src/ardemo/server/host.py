@@ -476,6 +476,7 @@ class SessionHost:
             "errors": c.errors,
             "fps": c.fps(now),
             "server_ms": P.finite_or_none(c.server_ms_avg),
+            "process": s.process,
             "rtt_ms": c.rtt_ms,
             "pos_error": None if fb is None else P.finite_or_none(fb.pos_error),
             "reason": "" if fb is None else fb.reason,

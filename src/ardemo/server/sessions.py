@@ -190,6 +190,11 @@ class LocalSession:
         return await asyncio.get_running_loop().run_in_executor(self._executor, guarded, fn, *args)
 
     @property
+    def process(self) -> str:
+        """Where the session's retarget + IK run: ``"server"`` (this process)."""
+        return "server"
+
+    @property
     def recording(self) -> bool:
         return self.session.recording
 

@@ -368,6 +368,11 @@ class RemoteSession:
         return cls(workers, w, sid, status)
 
     @property
+    def process(self) -> str:
+        """Where the session's retarget + IK run: ``"worker N"`` (capture worker process N)."""
+        return f"worker {self._worker.index}"
+
+    @property
     def recording(self) -> bool:
         return self._status.recording
 
