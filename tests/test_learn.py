@@ -323,3 +323,6 @@ def test_bc_gmm_trains_deterministically_acts_and_reloads(demos, tmp_path):
         PolicyConfig(kind="bc-chunk", chunk=8, modes=3)
     with pytest.raises(LearnError, match="belong to bc-gmm"):
         PolicyConfig(kind="bc-chunk", chunk=8, shared_gripper=True)
+    first_round = PolicyConfig.from_dict({k: v for k, v in pol.to_dict().items() if k not in ("shared_gripper", "lift_flag_m")})
+    assert pol.shared_gripper and pol.lift_flag_m == 0.05  # the defaults since the second round
+    assert not first_round.shared_gripper and first_round.lift_flag_m == 0.02  # a run saved before them acts as trained
