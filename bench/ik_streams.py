@@ -19,9 +19,10 @@ error exceeds 1 mm cannot be recovered by any tracker from where the arm was; on
 still be one whose moving target cannot be followed from there on (docs/ik.md).
 
 ``--rev REV`` runs ``src/ardemo/robot/ik.py`` of that git revision instead of the working tree
-(the before/after comparison, in this process).
+(the before/after comparison, in this process); ``--streams 986,1178`` runs only those streams of
+the ``--n`` generated (the same targets as in the whole run: a late stream's case in a second).
 
-    nice -n 15 .venv/bin/python bench/ik_streams.py [--n 2000] [--seed 1] [--rev main]
+    nice -n 15 .venv/bin/python bench/ik_streams.py [--n 2000] [--seed 1] [--rev main] [--streams I,J]
 """
 
 from __future__ import annotations
@@ -97,17 +98,22 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=2000)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--rev", default=None, help="git revision of src/ardemo/robot/ik.py to run instead of the working tree")
+    ap.add_argument("--streams", default=None, help="comma-separated stream indices to run (default: all --n)")
     args = ap.parse_args()
     console = Console()
     streams = make_streams(args.n, seed=args.seed)
+    ks = list(range(args.n)) if args.streams is None else [int(s) for s in args.streams.split(",")]
+    if any(not 0 <= k < args.n for k in ks):
+        ap.error(f"--streams must be indices below --n ({args.n})")
     ik = ik_class(args.rev)()
     back = streams["back"]
-    n, N, _ = streams["pos"].shape
+    N = streams["pos"].shape[1]
+    n = len(ks)
     settle = np.zeros(n)
     classes: Counter[str] = Counter()
     failing: list[tuple[int, str, float, float]] = []
     t0 = time.process_time()
-    for k in progress(range(n), description=f"{n} streams", console=console):
+    for j, k in enumerate(progress(ks, description=f"{n} streams", console=console)):
         ik.reset(streams["q0"][k])
         pe, re, lim = np.empty(N), np.empty(N), np.zeros(N, dtype=bool)
         q_back = streams["q0"][k]
@@ -117,11 +123,11 @@ def main() -> None:
             if i == back - 1:
                 q_back = r.joints
         over = np.nonzero(pe[back:] > 1e-3)[0]
-        settle[k] = 0.0 if len(over) == 0 else (over[-1] + 1) / RATE
+        settle[j] = 0.0 if len(over) == 0 else (over[-1] + 1) / RATE
         c = classify(pe, re, lim, back)
         if c is not None:
             classes[c] += 1
-            failing.append((k, c, float(settle[k]), least_error(ik, q_back, streams["pos"][k, back - 1 + LATE], LATE / RATE)))
+            failing.append((k, c, float(settle[j]), least_error(ik, q_back, streams["pos"][k, back - 1 + LATE], LATE / RATE)))
     cpu = time.process_time() - t0
     table = Table(title=f"{n} streams (seed {args.seed}, ik.py {args.rev or 'working tree'}), {cpu:.0f} CPU s")
     table.add_column("")

@@ -43,7 +43,13 @@ weight ``RECOVER_WEIGHT`` (0.0003 m/rad): an orientation error of 2-3 rad (a han
 counts like 6-9 mm at ``PRIORITY_WEIGHT`` and took the joint speed the position needed (in
 ``tests/test_ik_streams.py`` 1995 -> 1997 of 2,000 streams back within 1 mm at 0.5 s, the median
 return time 0.067 -> 0.033 s). The posture weight is scaled with the orientation
-weight.
+weight. While recovering with the target within reach, a revolute joint within ``LIMIT_BAND``
+(0.2 rad) of its box edge also pays ``LIMIT_COST`` (0.003 m/rad) per radian into that band: the arm
+that comes back along the shoulder lift limit uses its redundancy to leave it while the grip point
+is on the target, instead of being pushed back onto it by the moving target with the upper arm roll
+at its velocity limit in the lift's place (1997 -> 1998 of the 2,000 test streams, 1998 -> 1999 of
+a second seed's). Only while recovering, so the live path is unchanged (everywhere, at 0.01 m/rad,
+it was worse: 98.95 %).
 
 Position priority. Near the singularities of the stretched arm (elbow straight, wrist flex near
 zero) a pose path can need more joint speed on the arm's branch than the velocity limits give;
@@ -57,7 +63,9 @@ put the position first for as long as some joint moves at its velocity limit: th
 stays on the target and the orientation lags until the arm has slack to give it back. If the
 position first does not meet the position either (a hand that simply moves faster than the arm
 can follow) the pose weight's answer stands: the gripper keeps its orientation while the arm
-catches up, as pushes need. A roll joint at its bound is left to the global choice below. The
+catches up, as pushes need. A frame already in the position first whose first half misses by more
+than ``PRIORITY_POS`` but within ``POS_TOL`` goes on with the position first (the pose weight
+from there had thrown the grip point 14 mm off for one frame). A roll joint at its bound is left to the global choice below. The
 budget per frame is unchanged, so is the cost per frame.
 
 Continuous joints. ``upperarm_roll``, ``forearm_roll`` and ``wrist_roll`` have no position limit
@@ -127,6 +135,13 @@ RECOVER_WEIGHT = 0.0003
 and the first half missed a target within reach by more than ``PRIORITY_POS`` (a radian counts
 like 0.3 mm: at ``PRIORITY_WEIGHT`` an orientation error of 2-3 rad, a hand spun while away,
 counts like 6-9 mm and takes the joint speed the position needs; see the module notes)."""
+LIMIT_BAND = 0.2
+"""rad: while a stream recovers (the target back within reach, the pose not met yet), a revolute
+joint closer than this to its box edge pays ``LIMIT_COST`` per radian into the band (see the module
+notes)."""
+LIMIT_COST = 0.003
+"""m/rad: the weight of that band (a radian into it counts like 3 mm, 0.1 rad like 0.3 mm): below
+the position, so the grip point is not traded for it, above ``RECOVER_WEIGHT``."""
 MAX_STEP_DT = 1.0
 """s: the longest frame interval the velocity limits are applied over (see the module notes)."""
 GLOBAL_RETRY_S = 0.25
@@ -281,6 +296,9 @@ class FetchIK:
         pan, lift = (m.joint(mjcf_joint(n)).id for n in ("shoulder_pan_joint", "shoulder_lift_joint"))
         self._reach_c = np.array([self.data.xanchor[pan][0], self.data.xanchor[pan][1], self.data.xanchor[lift][2]])
         self._reach_r = float(np.linalg.norm(self.kin.fk(np.zeros(7)).pos - self._reach_c)) + POS_TOL
+        # the limit band of a recovering stream: revolute joints only (the rolls have no limit)
+        self._band_lo, self._band_hi = lo + LIMIT_BAND, hi - LIMIT_BAND
+        self._band_lo[self._roll], self._band_hi[self._roll] = -np.inf, np.inf
         margin = LIMIT_MARGIN + 1e-6  # IKResult.at_limit: at the box's edge (within 1e-6 rad)
         self._at_lo, self._at_hi = self.kin.lower + margin, self.kin.upper - margin
         self._jacp = np.zeros((3, m.nv))
@@ -309,6 +327,7 @@ class FetchIK:
         self._retry_target: tuple[NDArray[np.float64], NDArray[np.float64] | None] | None = None
         self._dest: NDArray[np.float64] | None = None  # where a global choice sends the arm
         self._pose_q: NDArray[np.float64] | None = None  # the joints of the last answer, and their pose
+        self._band_k = 0.0  # m/rad: the limit band's weight in the objective now (0 = off)
         self._pose: Pose | None = None
 
     # -- kinematics and the objective -----------------------------------------------------------
@@ -347,6 +366,9 @@ class FetchIK:
         pe2 = float(dp @ dp)
         dq = q - self._home
         f = pe2 + self._c2(w) * float(dq @ dq)
+        if self._band_k > 0.0:
+            b = self._band(q)
+            f += self._band_k**2 * float(b @ b)
         if self._tquat is None:
             return _Eval(q, math.sqrt(pe2), 0.0, dp, None, f, pos, quat)
         mujoco.mju_mulQuat(self._qerr, quat, self._tconj)  # R(q) R*^T
@@ -354,6 +376,11 @@ class FetchIK:
         phi = self._phi.copy()
         re2 = float(phi @ phi)
         return _Eval(q, math.sqrt(pe2), math.sqrt(re2), dp, phi, f + w * w * re2, pos, quat)
+
+    def _band(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """rad: how far each joint of ``q`` is into the limit band (negative below the lower
+        limit's band, positive above the upper one's, 0 outside the band and for the rolls)."""
+        return np.minimum(q - self._band_lo, 0.0) + np.maximum(q - self._band_hi, 0.0)
 
     def _gradient_model(self, ev: _Eval, w: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(J^T J, J^T r) of f_w at ``ev`` (whose kinematics ``self.data`` holds)."""
@@ -374,6 +401,11 @@ class FetchIK:
         A = J.T @ J
         g = J.T @ r + c2 * (ev.q - self._home)
         A.flat[::8] += c2
+        if self._band_k > 0.0:  # residual k * band(q), d/dq = k where a joint is in the band
+            b = self._band(ev.q)
+            k2 = self._band_k**2
+            g += k2 * b
+            A.flat[::8] += np.where(b != 0.0, k2, 0.0)
         return A, g
 
     def _box_step(self, A: NDArray[np.float64], g: NDArray[np.float64], lam: float, lo: NDArray[np.float64], hi: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -494,6 +526,7 @@ class FetchIK:
         deterministic pseudo-random seeds; when none converges, a second phase puts the position
         first (see the module notes) and the answer is the closest feasible pose found.
         """
+        self._band_k = 0.0
         self._set_target(pos, quat)
         q0 = np.clip(np.asarray(HOME_JOINTS if seed is None else seed, dtype=np.float64), self.kin.lower, self.kin.upper)
         lo, hi = self._bounds(q0)
@@ -585,7 +618,8 @@ class FetchIK:
         with."""
         half = max(1, self.stream_iterations // 2)
         rest = self.stream_iterations - half
-        ev, n, self._lam = self._descend(self._eval(q_prev, w), w, lo, hi, half, self._lam)
+        ev, n, lam = self._descend(self._eval(q_prev, w), w, lo, hi, half, self._lam)
+        self._carry(lam)
         if ev.done or rest <= 0 or self._recovering or ev.pe <= PRIORITY_POS or not self._in_reach() or self._unwound_seeds(ev.q):
             if self._priority and (ev.pe > PRIORITY_POS or self._unwound_seeds(ev.q)):
                 self._priority = False  # a roll joint at its bound: the global choice's case
@@ -594,13 +628,19 @@ class FetchIK:
                 evs, m, _ = self._descend(self._eval(ev.q, ws), ws, lo, hi, rest, LAMBDA0)
                 return evs, n + m, ws
             if not ev.done and rest > 0 and n >= half:
-                ev, m, self._lam = self._descend(ev, w, lo, hi, rest, self._lam)
+                ev, m, lam = self._descend(ev, w, lo, hi, rest, self._lam)
+                self._carry(lam)
                 n += m
             return ev, n, w
+        if self._priority and ev.pe <= POS_TOL:  # the position first still meets the tolerance: on with it
+            ev, m, lam = self._descend(ev, w, lo, hi, rest, self._lam)
+            self._carry(lam)
+            return ev, n + m, w
         if self._priority:  # the position first misses too (the hand outpaces the arm): the pose weight
             self._priority = False
             w = self.orientation_cost
-            ev, m, self._lam = self._descend(self._eval(q_prev, w), w, lo, hi, rest, self._lam)
+            ev, m, lam = self._descend(self._eval(q_prev, w), w, lo, hi, rest, self._lam)
+            self._carry(lam)
             return ev, n + m, w
         wp = self.stream_orientation_cost
         evp, m, _ = self._descend(self._eval(ev.q, wp), wp, lo, hi, rest, LAMBDA0)
@@ -608,6 +648,13 @@ class FetchIK:
             self._priority = True
             return evp, n + m, wp
         return ev, n + m, w
+
+    def _carry(self, lam: float) -> None:
+        """Keep a frame's final damping for the next frame, unless the frame stalled beyond
+        ``LAMBDA_MAX``: then the next starts from ``LAMBDA0`` (its target has moved; carried on,
+        the damping grew fourfold a frame, every first trial was rejected and half of each
+        frame's budget was lost -- 1e37 was seen)."""
+        self._lam = LAMBDA0 if lam > LAMBDA_MAX else lam
 
     def _unwound_seeds(self, q: NDArray[np.float64]) -> list[NDArray[np.float64]]:
         """``q`` with every roll joint at its bound moved by 2 pi inwards (none if none is)."""
@@ -644,6 +691,9 @@ class FetchIK:
         # again; otherwise the pose weight of solve (see the module notes)
         if not self._in_reach():
             self._recovering = True
+        # recovering within reach: keep the revolute joints out of their limit bands where the
+        # position allows (see the module notes)
+        self._band_k = LIMIT_COST if self._recovering and self._in_reach() else 0.0
         w = self.stream_orientation_cost if self._recovering or self._priority else self.orientation_cost
         iters = 0
         if self._dest is not None:  # on the way to a globally chosen solution
