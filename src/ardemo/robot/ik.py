@@ -65,8 +65,8 @@ position first does not meet the position either (a hand that simply moves faste
 can follow) the pose weight's answer stands: the gripper keeps its orientation while the arm
 catches up, as pushes need. A frame already in the position first whose first half misses by more
 than ``PRIORITY_POS`` but within ``POS_TOL`` goes on with the position first (the pose weight
-from there had thrown the grip point 14 mm off for one frame). A roll joint at its bound is left to the global choice below. The
-budget per frame is unchanged, so is the cost per frame.
+from there had thrown the grip point 14 mm off for one frame). A roll joint at its bound is left
+to the global choice below. The budget per frame is unchanged, so is the cost per frame.
 
 Continuous joints. ``upperarm_roll``, ``forearm_roll`` and ``wrist_roll`` have no position limit
 on the real Fetch; unbounded, they wound up on out-of-reach stretches (32.9 rad was seen), and a
