@@ -15,6 +15,11 @@ file to redo it); ``--report-only`` prints the tables and writes the plots from 
 Prints success mean ± spread (min-max over the seeds) per task, variant and policy, the ratio
 of each variant's success to raw's (the baseline, measured in this same run), and the training
 time per policy. Plots: ``docs/img/il_variants.png``, ``docs/img/il_curve.png`` (``--plots``).
+
+``--push-style line`` records the push demonstrations with ``PushTask(push_style="line")`` (one
+leg along the block->goal line) instead of the default face-on legs; use its own ``--out`` (the
+folder remembers its style and refuses the other). The evaluation scenes do not depend on the
+style. ``--tasks push --eval-episodes 30`` narrows a run while choosing settings.
 """
 
 from __future__ import annotations
@@ -43,17 +48,30 @@ EVAL_SEED = 1000
 VARIANTS_BY_PRIORITY = ("paper", "raw", "every-k", "awe")
 
 
-def prepare_datasets(out: Path, n_max: int) -> None:
+def check_push_style(out: Path, push_style: str) -> None:
+    """Remember the folder's push style on first use; SystemExit if it was built with another."""
+    marker = out / "push_style"
+    if marker.exists() and marker.read_text().strip() != push_style:
+        raise SystemExit(f"{out} holds {marker.read_text().strip()!r} push demonstrations; use another --out for {push_style!r}.")
+    if not marker.exists() and (out / "raw").exists() and push_style != "faces":
+        raise SystemExit(f"{out} holds push demonstrations of the default style; use another --out for {push_style!r}.")
+    out.mkdir(parents=True, exist_ok=True)
+    marker.write_text(push_style + "\n")
+
+
+def prepare_datasets(out: Path, n_max: int, tasks=TASKS, push_style: str = "faces") -> None:
     """Raw demonstrations (``n_max`` per task) and the processed variants, created once."""
     from ardemo.demonstrator.record import synthesize_dataset
     from ardemo.dataset import Dataset
     from ardemo.processing import process_dataset
+    from ardemo.tasks import PushTask
 
     raw = Dataset.open_or_create(out / "raw")
-    for task in TASKS:
+    for task in tasks:
         have = len(raw.ids(task=task))
         if have < n_max:
-            synthesize_dataset(raw, task, n_max - have, seed=0, start_index=have)
+            demonstrator_task = PushTask(push_style=push_style) if task == "push" else task
+            synthesize_dataset(raw, demonstrator_task, n_max - have, seed=0, start_index=have)
     for m in VARIANTS[1:]:
         if not (out / m).exists():
             process_dataset(raw, Dataset.create(out / m), m)
@@ -107,7 +125,7 @@ def job_key(variant: str, task: str, policy: str, seed: int, n: int) -> str:
     return f"{variant}-{task}-{policy}-s{seed}-n{n}"
 
 
-def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, epochs: int) -> dict:
+def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, epochs: int, eval_episodes: int = EVAL_EPISODES) -> dict:
     """Train one policy and evaluate it; the result dict is also written to results/<key>.json."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from ardemo.learn.evaluate import evaluate, success_rate
@@ -129,29 +147,29 @@ def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, e
                              config={"bench": key, "ids": [e.id for e in eps]})
     train_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    rows = evaluate(run, task, episodes=EVAL_EPISODES, seed=EVAL_SEED)
+    rows = evaluate(run, task, episodes=eval_episodes, seed=EVAL_SEED)
     eval_s = time.perf_counter() - t0
     res = {
         "key": key, "variant": variant, "task": task, "policy": policy, "seed": seed, "n_demos": n, "epochs": epochs,
         "train_episodes": len(eps), "dropped": len(drops), "samples": reports[0].samples, "final_loss": reports[0].final_loss,
-        "train_s": train_s, "train_step_s": reports[0].seconds, "eval_s": eval_s, "success": success_rate(rows),
+        "train_s": train_s, "train_step_s": reports[0].seconds, "eval_s": eval_s, "eval_episodes": eval_episodes, "success": success_rate(rows),
         "final_distance_mean": float(np.mean([r.final_distance for r in rows])), "rows": [r.to_dict() for r in rows],
     }
     (outp / "results" / f"{key}.json").write_text(json.dumps(res))
     return res
 
 
-def all_jobs(grid_seeds=SEEDS, policies=POLICIES) -> list[tuple[str, str, str, int, int]]:
+def all_jobs(grid_seeds=SEEDS, policies=POLICIES, tasks=TASKS) -> list[tuple[str, str, str, int, int]]:
     """In priority order, so that a run cut short still holds whole comparisons: the headline
     rows first (paper, every policy, every seed), then raw (the baseline), every-K and AWE
     likewise, then the learning curve (the last policy first: bc-chunk, then bc)."""
     jobs = []
     for variant in VARIANTS_BY_PRIORITY:
         for seed in grid_seeds:
-            jobs += [(variant, t, policy, seed, N_DEMOS) for policy in policies[::-1] for t in TASKS]
+            jobs += [(variant, t, policy, seed, N_DEMOS) for policy in policies[::-1] for t in tasks]
     for policy in policies[::-1]:
         for seed in grid_seeds:
-            jobs += [("paper", t, policy, seed, n) for n in CURVE if n != N_DEMOS for t in TASKS]
+            jobs += [("paper", t, policy, seed, n) for n in CURVE if n != N_DEMOS for t in tasks]
     return jobs
 
 
@@ -321,15 +339,22 @@ def main() -> None:
     ap.add_argument("--only", default="", help="comma list of job-key substrings to run (e.g. paper-reach3)")
     ap.add_argument("--plots", type=Path, default=Path(__file__).resolve().parents[1] / "docs" / "img")
     ap.add_argument("--markdown", type=Path, default=None, help="also write the tables as Markdown here")
+    ap.add_argument("--push-style", choices=("faces", "line"), default="faces", help="the push demonstrator's plan (see PushTask)")
+    ap.add_argument("--tasks", default=",".join(TASKS), help="comma list of tasks to prepare and run")
+    ap.add_argument("--eval-episodes", type=int, default=EVAL_EPISODES, help="evaluation scenes per policy (the first N of the 50)")
     args = ap.parse_args()
     out = args.out
+    tasks = tuple(t for t in args.tasks.split(",") if t)
+    if set(tasks) - set(TASKS):
+        ap.error(f"unknown tasks {', '.join(sorted(set(tasks) - set(TASKS)))}; choose from {', '.join(TASKS)}.")
     if not args.report_only:
+        check_push_style(out, args.push_style)
         t0 = time.perf_counter()
-        prepare_datasets(out, max(CURVE))
-        for task in TASKS:  # the curve's biggest set first: the smaller ones are its prefixes
+        prepare_datasets(out, max(CURVE), tasks, args.push_style)
+        for task in tasks:  # the curve's biggest set first: the smaller ones are its prefixes
             learning_data(out, "paper", task, max(CURVE))
         for v in VARIANTS:
-            for task in TASKS:
+            for task in tasks:
                 learning_data(out, v, task, N_DEMOS)
         print(f"data ready ({time.perf_counter() - t0:.0f} s)", flush=True)
         if not args.data_only:
@@ -338,12 +363,12 @@ def main() -> None:
             unknown = set(policies) - set(POLICIES + EXTRA_POLICIES)
             if unknown:
                 ap.error(f"unknown policies {', '.join(sorted(unknown))}; choose from {', '.join(POLICIES + EXTRA_POLICIES)}.")
-            jobs = [j for j in all_jobs(policies=policies) if job_key(*j) not in done]
+            jobs = [j for j in all_jobs(policies=policies, tasks=tasks) if job_key(*j) not in done]
             if args.only:
                 jobs = [j for j in jobs if any(s in job_key(*j) for s in args.only.split(","))]
             t0 = time.perf_counter()
             with ProcessPoolExecutor(max_workers=args.workers) as pool:
-                futs = {pool.submit(run_job, str(out), *j, args.epochs): j for j in jobs}
+                futs = {pool.submit(run_job, str(out), *j, args.epochs, args.eval_episodes): j for j in jobs}
                 for k, f in enumerate(as_completed(futs), 1):
                     r = f.result()
                     if r["success"] is None:

@@ -65,13 +65,20 @@ def synth(
     out: Path = typer.Option(..., "--out", help="dataset folder (created, or appended to)"),
     seed: int = typer.Option(0, "--seed", help="run seed; episode seeds derive from it"),
     no_noise: bool = typer.Option(False, "--no-noise", help="turn every tracking/tremor/calibration noise term off"),
+    push_style: Optional[str] = typer.Option(None, "--push-style", help="push only: faces (default: one or two face-on legs) or line (one leg along the block->goal line)"),
 ) -> None:
     """Synthesize demonstrations with the synthetic AR demonstrator, recorded through the live pipeline."""
     from .demonstrator import synthesize_dataset
     from .dataset import Dataset
     from .demonstrator import DemonstratorConfig
+    from .tasks import PUSH_STYLES, PushTask
 
     _check_task(task)
+    if push_style is not None and task != "push":
+        raise typer.BadParameter(f"applies to the push task only, not {task}.", param_hint="--push-style")
+    if push_style is not None and push_style not in PUSH_STYLES:
+        raise typer.BadParameter(f"unknown push style {push_style!r}; choose one of {', '.join(PUSH_STYLES)}.", param_hint="--push-style")
+    demonstrator_task = PushTask(push_style=push_style) if push_style else task
     if n <= 0:
         raise typer.BadParameter("must be a positive number of demonstrations.", param_hint="--n")
     ds = Dataset.open_or_create(out)
@@ -83,7 +90,7 @@ def synth(
     with progress_bar() as bar, QualityAssessor() as qa:
         job = bar.add_task(f"synth {task}", total=n)
         takes = []
-        ids = synthesize_dataset(ds, task, n, seed=seed, config=config, start_index=start, progress=lambda k: bar.advance(job, k),
+        ids = synthesize_dataset(ds, demonstrator_task, n, seed=seed, config=config, start_index=start, progress=lambda k: bar.advance(job, k),
                                  on_take=lambda eid: takes.append(assess_take(ds, eid, qa, rules)))
     console.print(f"recorded {len(ids)} {task} episodes into {ds.path}")
     auto = [t for t in takes if t.auto_rejected]

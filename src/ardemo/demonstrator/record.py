@@ -16,6 +16,7 @@ from ..dataset import Dataset, Episode
 from ..errors import ArdemoError
 from ..hands.calibration import Calibration
 from ..robot.ik import FetchIK
+from ..tasks import Task
 from .config import DemonstratorConfig
 from .synth import sample_and_synthesize
 
@@ -28,7 +29,7 @@ def episode_seed(task: str, seed: int, index: int) -> int:
 
 
 def record_synthetic_episode(
-    task: str,
+    task: str | Task,
     seed: int,
     config: DemonstratorConfig | None = None,
     dataset: Dataset | None = None,
@@ -38,11 +39,12 @@ def record_synthetic_episode(
     """Synthesize one demonstration and record it through a CaptureSession.
 
     Returns the episode id when ``dataset`` is given (the episode is on disk), else the Episode.
-    The ground truth (noise-free EE path, key events) is stored in ``/truth``.
+    The ground truth (noise-free EE path, key events) is stored in ``/truth``. ``task``: a name
+    or a configured Task (e.g. ``PushTask(push_style="line")``); the episode records its name.
     """
     demo = sample_and_synthesize(task, seed, config or DemonstratorConfig())
     session = CaptureSession(
-        task=task,
+        task=demo.task,
         source="synthetic",
         device=demo.device,
         operator=operator,
@@ -69,7 +71,7 @@ def record_synthetic_episode(
 
 def synthesize_dataset(
     dataset: Dataset,
-    task: str,
+    task: str | Task,
     n: int,
     seed: int = 0,
     config: DemonstratorConfig | None = None,
@@ -81,14 +83,16 @@ def synthesize_dataset(
 
     ``progress`` is called with 1 after each episode (for a progress bar). ``on_take`` is called
     with each episode id once its take has ended (e.g. the review room's quality assessment,
-    which capture may not import: it replays in sim).
+    which capture may not import: it replays in sim). ``task``: a name or a configured Task
+    (episode seeds derive from its name either way).
     """
     if n <= 0:
         raise ArdemoError(f"the number of episodes must be positive, got {n}.")
     ik = FetchIK()
+    name = task if isinstance(task, str) else task.name
     ids = []
     for i in range(start_index, start_index + n):
-        ids.append(record_synthetic_episode(task, episode_seed(task, seed, i), config, dataset=dataset, ik=ik))
+        ids.append(record_synthetic_episode(task, episode_seed(name, seed, i), config, dataset=dataset, ik=ik))
         ik.reset()
         if on_take is not None:
             on_take(ids[-1])

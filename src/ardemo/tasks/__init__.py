@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from ..errors import TaskError
 from .base import KEYFRAME_KINDS, KIND_ARRIVAL, KIND_GRASP, KIND_RELEASE, KIND_START, Keyframe, Task, WaypointDetail
-from .definitions import PickPlaceTask, PushTask, Reach3Task
+from .definitions import PUSH_STYLES, PickPlaceTask, PushTask, Reach3Task
 
 TASK_NAMES: tuple[str, ...] = ("reach3", "push", "pick_place")
 """The task names, in the paper's order."""
@@ -35,6 +35,7 @@ __all__ = [
     "KIND_START",
     "Keyframe",
     "PickPlaceTask",
+    "PUSH_STYLES",
     "PushTask",
     "Reach3Task",
     "TASK_NAMES",

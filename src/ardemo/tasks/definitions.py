@@ -15,7 +15,7 @@ the top-down grasp and the torso at :data:`~ardemo.robot.fetch.TORSO_LIFT`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import ClassVar
 
 import numpy as np
@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import TaskError
 from ..robot.fetch import TOP_DOWN_QUAT
-from .base import KIND_ARRIVAL, KIND_GRASP, KIND_RELEASE, Keyframe, Task, WaypointDetail, as_point, as_points
+from .base import MAX_SAMPLE_TRIES, KIND_ARRIVAL, KIND_GRASP, KIND_RELEASE, Keyframe, Task, WaypointDetail, as_point, as_points
 from .table import (
     BLOCK_HALF,
     BLOCK_QUAT,
@@ -33,6 +33,8 @@ from .table import (
     INITIAL_GRIP_PUSH_BASE,
     MIN_BLOCK_FROM_GRIP,
     OBJ_RANGE,
+    PADDLE_HALF_X,
+    PADDLE_HALF_Y,
     START_GRIP_POS,
     TABLE_TOP_Z,
     TARGET_OFFSET,
@@ -64,6 +66,12 @@ z = 0.85 m at x = 0.65 m and z = 0.70 m at x = 0.75 m, and the plan needs 8 cm a
 draws that are still out of reach are redrawn)."""
 TABLE_MARGIN = 0.03
 """m: block, goal and pusher poses stay this far inside the table's edges."""
+PUSH_STYLES: tuple[str, ...] = ("faces", "line")
+"""How the push plan moves the block: ``faces`` (the default) one or two face-on legs along x/y,
+``line`` one leg along the block->goal line from behind (see :class:`PushTask`)."""
+LINE_OVERSHOOT = 0.0
+"""m: the line push's grip point stops this far past the pose that puts the block's centre on the
+goal (0: exactly there)."""
 
 
 def _block_xy(rng: np.random.Generator, grip: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -174,10 +182,43 @@ class PushTask(_BlockTask):
     one push in ten); pushing face-on keeps the contact a line and the block straight. The longer
     leg goes first; a leg shorter than :data:`MIN_PUSH_LEG` is skipped (the 5 cm criterion absorbs
     it).
+
+    ``push_style="line"`` (opt-in): ONE leg along the block->goal line, as a person and the classic
+    scripted FetchPush expert push: above the pre-push pose -> down behind the block on the line
+    through its centre -> push until the block's centre is on the goal (plus
+    :attr:`line_overshoot`) -> lift, release. The plan has the same keyframe names and kinds as
+    a one-leg ``faces`` plan; the gripper's yaw stays the stock top-down one (the closed fingers
+    are a near-square 2.7 x 2.9 cm paddle, so the contact is close to a point on the centre
+    line). Scenes are the ``faces`` scenes (the same draws from the same generator), redrawn
+    only where the line plan itself leaves the table or is out of reach: evaluation scenes and
+    training scenes do not depend on the style. Line demonstrations replay less reliably (22 of
+    25 paper-processed ones succeed, 25 of 25 with ``faces``: the diagonal contact turns the
+    block) yet teach better policies (docs/learning.md, "Line pushes").
     """
 
     name: ClassVar[str] = "push"
     description: ClassVar[str] = "push the block on the table to the goal"
+    push_style: str = "faces"
+    """``faces`` (default) or ``line``; see the class docstring."""
+    line_overshoot: float = LINE_OVERSHOOT
+    """m: ``line`` only: how far past the goal pose the grip point pushes."""
+
+    def __post_init__(self) -> None:
+        if self.push_style not in PUSH_STYLES:
+            raise TaskError(f"Unknown push style {self.push_style!r}; valid styles are {', '.join(PUSH_STYLES)}.")
+
+    def sample_scene(self, rng: np.random.Generator) -> dict[str, NDArray[np.float64]]:
+        """A scene drawn by the ``faces`` sampler (see the class docstring); for ``line``, faces
+        scenes are drawn from the same ``rng`` until the line plan is on the table and reachable
+        too (nearly always the first)."""
+        if self.push_style == "faces":
+            return super().sample_scene(rng)
+        faces = replace(self, push_style="faces")
+        for _ in range(MAX_SAMPLE_TRIES):
+            scene = faces.sample_scene(rng)
+            if self._plausible(scene) and self.is_reachable(scene):
+                return scene
+        raise TaskError(f"Could not sample a reachable push scene for the line plan in {MAX_SAMPLE_TRIES} draws.")
 
     def _draw(self, rng: np.random.Generator) -> dict[str, NDArray[np.float64]]:
         grip = INITIAL_GRIP_PUSH_BASE
@@ -194,13 +235,17 @@ class PushTask(_BlockTask):
         return on_table(pts, TABLE_MARGIN) and on_table(np.array([b, g]), TABLE_MARGIN)
 
     def push_legs(self, scene: dict) -> list[tuple[NDArray[np.float64], NDArray[np.float64], float]]:
-        """The straight pushes: (block centre at the start of the leg, unit direction (3,) along x
-        or y, contact offset m = block half + paddle half along it), longer leg first."""
+        """The straight pushes: (block centre at the start of the leg, unit direction (3,), contact
+        offset m). ``faces``: directions along x or y, offset = block half + paddle half along
+        it, longer leg first. ``line``: the one leg of :meth:`push_geometry`."""
         sc = self.validate_scene(scene)
         b, g = sc["block_pos"].copy(), sc["goal_pos"]
         d = g[:2] - b[:2]
         if float(np.linalg.norm(d)) < 1e-6:
             raise TaskError("The push goal coincides with the block's start; there is no push direction.")
+        if self.push_style == "line":
+            u, contact = self.push_geometry(sc)
+            return [(b, u, contact)]
         legs = []
         for axis in sorted((0, 1), key=lambda a: -abs(d[a])):
             if abs(d[axis]) < MIN_PUSH_LEG and legs:
@@ -212,14 +257,19 @@ class PushTask(_BlockTask):
         return legs
 
     def push_geometry(self, scene: dict) -> tuple[NDArray[np.float64], float]:
-        """(unit push direction in xy as (3,) with z = 0, contact offset m = block half + paddle half)."""
+        """The straight block->goal push: (unit direction in xy as (3,) with z = 0, contact offset
+        m). The offset is how far behind the block's centre, along the line through it, the grip
+        point is when the paddle first touches the block: both are axis-aligned boxes (the block
+        at rest, the top-down fingers), so they touch at ``min_i (block half + paddle half_i) /
+        |u_i|`` (block half + paddle half for a push along an axis)."""
         sc = self.validate_scene(scene)
         d = sc["goal_pos"][:2] - sc["block_pos"][:2]
         n = float(np.linalg.norm(d))
         if n < 1e-6:
             raise TaskError("The push goal coincides with the block's start; there is no push direction.")
         u = np.array([d[0] / n, d[1] / n, 0.0])
-        return u, BLOCK_HALF + paddle_half_extent(u)
+        reach = [(BLOCK_HALF + h) / abs(c) for h, c in ((PADDLE_HALF_X, u[0]), (PADDLE_HALF_Y, u[1])) if abs(c) > 1e-12]
+        return u, float(min(reach))
 
     def plan(self, scene: dict) -> list[Keyframe]:
         sc = self.validate_scene(scene)
@@ -229,9 +279,12 @@ class PushTask(_BlockTask):
         plan = [start, Keyframe(start.pos, TOP_DOWN_QUAT, 1, KIND_GRASP, "pinch")]
         legs = self.push_legs(sc)
         for i, (b, u, contact) in enumerate(legs):
-            target = b.copy()
-            axis = int(np.argmax(np.abs(u)))
-            target[axis] = g[axis]
+            if self.push_style == "line":
+                target = g + self.line_overshoot * u
+            else:
+                target = b.copy()
+                axis = int(np.argmax(np.abs(u)))
+                target[axis] = g[axis]
             pre = b - (contact + PUSH_APPROACH_GAP) * u
             end = target - contact * u
             pre[2] = end[2] = b[2]
