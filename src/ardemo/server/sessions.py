@@ -40,6 +40,7 @@ from ..hands.calibration import Calibration
 from ..hands.frame import HandFrame
 from ..robot.ik import FetchIK
 from .errors import CaptureFailed
+from .stalls import watch_stalls
 
 log = logging.getLogger("ardemo.server")
 
@@ -142,6 +143,7 @@ def freeze_heap() -> None:
     is set up; objects created later are collected as usual."""
     gc.collect()
     gc.freeze()
+    watch_stalls()
 
 
 _libc: Any = None
@@ -186,6 +188,11 @@ class LocalSession:
 
     async def _run(self, fn: Callable[..., Any], *args: Any) -> Any:
         return await asyncio.get_running_loop().run_in_executor(self._executor, guarded, fn, *args)
+
+    @property
+    def process(self) -> str:
+        """Where the session's retarget + IK run: ``"server"`` (this process)."""
+        return "server"
 
     @property
     def recording(self) -> bool:
