@@ -193,7 +193,8 @@ class PushTask(_BlockTask):
     only where the line plan itself leaves the table or is out of reach: evaluation scenes and
     training scenes do not depend on the style. Line demonstrations replay less reliably (22 of
     25 paper-processed ones succeed, 25 of 25 with ``faces``: the diagonal contact turns the
-    block) yet teach better policies (docs/learning.md, "Line pushes").
+    block) and teach no better policy (bc-gmm 51 % vs 56 % with 25 demonstrations; docs/learning.md,
+    "Line pushes").
     """
 
     name: ClassVar[str] = "push"
