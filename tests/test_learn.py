@@ -326,3 +326,59 @@ def test_bc_gmm_trains_deterministically_acts_and_reloads(demos, tmp_path):
     first_round = PolicyConfig.from_dict({k: v for k, v in pol.to_dict().items() if k not in ("shared_gripper", "lift_flag_m")})
     assert pol.shared_gripper and pol.lift_flag_m == 0.05  # the defaults since the second round
     assert not first_round.shared_gripper and first_round.lift_flag_m == 0.02  # a run saved before them acts as trained
+
+
+def test_relative_inputs_leave_out_every_absolute_position():
+    from ardemo.learn.policy import input_columns
+
+    spec = spec_for("push")
+    cfg = PolicyConfig.for_kind("bc-gmm", inputs="relative")
+    names = spec.obs_names() + ["phase"] * 4
+    seen = [names[i] for i in input_columns(cfg, spec)]
+    assert "ee_pos.z" in seen and "block_from_ee.x" in seen and "goal_from_block.y" in seen and seen.count("phase") == 4
+    assert not any(n.startswith(("joints.", "block_pos.", "goal.")) or n in ("ee_pos.x", "ee_pos.y") for n in seen)
+    assert list(input_columns(PolicyConfig.for_kind("bc-gmm"), spec)) == list(range(spec.obs_dim + 4))
+
+
+def test_ee_targets_label_from_the_perturbed_grip_point_act_through_ik_and_reload(demos, learning, tmp_path):
+    from ardemo.learn.train import _relative_targets, _training_arrays
+    from ardemo.robot.kinematics import FetchKinematics
+
+    eps, _ = learning
+    pol = PolicyConfig.for_kind("bc-gmm", modes=2, hidden=(64, 64), inputs="relative", action_space="ee")
+    train = TrainConfig(epochs=12, seed=1)
+    obs_c, targets, _, joints_c = _training_arrays(eps, pol, train)
+    rel = _relative_targets(eps[0].spec, pol, obs_c, targets, joints_c)
+    kin = FetchKinematics()
+    aim = kin.fk_many(targets[:, 3])[0]  # the grip point at the 4th target of each chunk
+    ee = eps[0].spec.obs_field(obs_c, "ee_pos")
+    assert rel.shape == (len(obs_c),) + targets.shape[:2] + (3,) and not np.allclose(ee[0], ee[1])  # copies' grip points differ
+    for c in range(len(obs_c)):  # every copy's label leads from its own grip point to the same place
+        np.testing.assert_allclose(ee[c] + rel[c, :, 3], aim, atol=1e-12)
+
+    _, _, proc = demos
+    run = train_run(proc.path, tmp_path / "ee", pol, train).run
+    loaded = load_policy(run, "reach3")
+    assert loaded.runner.cfg == pol
+    env = FetchJointEnv("reach3")
+    try:
+        env.reset(seed=0)
+        runner = loaded.runner
+        runner.reset()
+        errors = []
+        for _ in range(15):
+            a = runner.act(loaded.spec.observe(env.sim, env.tracker.n_reached), env.sim.target)
+            assert a.shape == (8,) and np.all(np.isfinite(a)) and a[7] in (-1.0, 1.0)
+            env.step(a)
+            # the commanded joint target is the IK's answer for the predicted grip point
+            np.testing.assert_allclose(env.sim.target, runner.last_ik.joints, atol=1e-9)
+            errors.append(np.linalg.norm(kin.fk(env.sim.target).pos - runner.last_ee_target))
+    finally:
+        env.close()
+    assert np.median(errors) < 2e-3
+    chunk = PolicyConfig.for_kind("bc-chunk", action_space="ee")
+    assert chunk.chunk == 8 and chunk.action_space == "ee"
+    with pytest.raises(LearnError, match="action space"):
+        PolicyConfig(action_space="cartesian")
+    old = PolicyConfig.from_dict({k: v for k, v in pol.to_dict().items() if k not in ("inputs", "action_space")})
+    assert old.inputs == "all" and old.action_space == "joints"  # a run saved before the options acts as trained

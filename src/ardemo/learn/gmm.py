@@ -22,7 +22,8 @@ variances). On 25 demonstrations the likelihood fitted the means loosely (the va
 absorbed the error) and its policies were worse than plain L2 chunks; ``wta`` fits each branch as
 sharply as L2 does and is ``bc-gmm``'s default (measured in docs/learning.md).
 
-Network output layout per observation (``K`` modes, ``H`` steps, ``J = 7``)::
+Network output layout per observation (``K`` modes, ``H`` steps, ``J`` = ``width`` target columns:
+7 joint targets, or 3 grip-point coordinates with ``action_space="ee"``)::
 
     [ K mixture logits | K*H*J means | K*H*J log-stds | K*H gripper logits ]
 
@@ -51,23 +52,24 @@ LOG_STD_MAX = 2.0
 finite where the demonstrations agree exactly (the final hold)."""
 
 
-def output_dim(modes: int, chunk: int, shared_gripper: bool = False) -> int:
-    """Width of the network's last layer for ``modes`` components over ``chunk`` steps."""
-    return modes * (1 + 2 * chunk * JOINTS) + (chunk if shared_gripper else modes * chunk)
+def output_dim(modes: int, chunk: int, shared_gripper: bool = False, width: int = JOINTS) -> int:
+    """Width of the network's last layer for ``modes`` components over ``chunk`` steps of
+    ``width`` target columns each (7 joint targets; 3 for grip-point targets)."""
+    return modes * (1 + 2 * chunk * width) + (chunk if shared_gripper else modes * chunk)
 
 
-def split(out: Any, modes: int, chunk: int, shared_gripper: bool = False) -> tuple[Any, Any, Any, Any]:
+def split(out: Any, modes: int, chunk: int, shared_gripper: bool = False, width: int = JOINTS) -> tuple[Any, Any, Any, Any]:
     """``out`` (B, output_dim) -> mixture logits (B, K), means (B, K, H, J), log-stds (B, K, H, J)
     (clamped) and gripper logits (B, K, H; with ``shared_gripper`` the same H logits for every
     component). Works on torch tensors and numpy arrays."""
     b = out.shape[0]
-    n = chunk * JOINTS
+    n = chunk * width
     i = 0
     logits = out[:, i:i + modes]
     i += modes
-    mu = out[:, i:i + modes * n].reshape(b, modes, chunk, JOINTS)
+    mu = out[:, i:i + modes * n].reshape(b, modes, chunk, width)
     i += modes * n
-    raw = out[:, i:i + modes * n].reshape(b, modes, chunk, JOINTS)
+    raw = out[:, i:i + modes * n].reshape(b, modes, chunk, width)
     i += modes * n
     if shared_gripper:
         g = out[:, i:i + chunk][:, None]
@@ -78,12 +80,12 @@ def split(out: Any, modes: int, chunk: int, shared_gripper: bool = False) -> tup
     return logits, mu, log_std, grip
 
 
-def nll(out: Any, targets: Any, gripper: Any, modes: int, chunk: int, shared_gripper: bool = False) -> Any:
+def nll(out: Any, targets: Any, gripper: Any, modes: int, chunk: int, shared_gripper: bool = False, width: int = JOINTS) -> Any:
     """Mean negative log-likelihood per chunk step of ``targets`` (B, H, J; normalised) and
     ``gripper`` (B, H; 0 open / 1 closed) under the mixture ``out`` predicts (a torch scalar).
     Divided by ``H`` so its scale does not grow with the chunk."""
     torch = require_torch()
-    logits, mu, log_std, grip = split(out, modes, chunk, shared_gripper)
+    logits, mu, log_std, grip = split(out, modes, chunk, shared_gripper, width)
     y = targets[:, None]  # (B, 1, H, J)
     z = (y - mu) * torch.exp(-log_std)
     gauss = -0.5 * z.pow(2) - log_std - 0.5 * math.log(2 * math.pi)  # (B, K, H, J)
@@ -94,7 +96,7 @@ def nll(out: Any, targets: Any, gripper: Any, modes: int, chunk: int, shared_gri
     return -torch.logsumexp(log_mix + comp, dim=1).mean() / chunk
 
 
-def wta(out: Any, targets: Any, gripper: Any, modes: int, chunk: int, relax: float = 0.05, shared_gripper: bool = False) -> Any:
+def wta(out: Any, targets: Any, gripper: Any, modes: int, chunk: int, relax: float = 0.05, shared_gripper: bool = False, width: int = JOINTS) -> Any:
     """Relaxed winner-takes-all loss (multiple-choice learning; Rupprecht et al. 2017) for the
     same output layout: per sample the component whose chunk is closest (squared error of the
     normalised targets + gripper BCE) gets weight ``1 - relax``, the others ``relax / (K - 1)``;
@@ -104,7 +106,7 @@ def wta(out: Any, targets: Any, gripper: Any, modes: int, chunk: int, relax: flo
     With ``shared_gripper`` the gripper term is equal for every component: it does not change
     the winner and is trained on every sample at full weight."""
     torch = require_torch()
-    logits, mu, _, grip = split(out, modes, chunk, shared_gripper)
+    logits, mu, _, grip = split(out, modes, chunk, shared_gripper, width)
     se = (targets[:, None] - mu).pow(2).mean(dim=(2, 3))  # (B, K)
     g = gripper[:, None].expand_as(grip)
     bce = torch.nn.functional.binary_cross_entropy_with_logits(grip, g, reduction="none").mean(dim=2)
@@ -115,9 +117,9 @@ def wta(out: Any, targets: Any, gripper: Any, modes: int, chunk: int, relax: flo
     return (w * err).sum(dim=1).mean() + torch.nn.functional.cross_entropy(logits, win)
 
 
-def decode(out: NDArray[np.float64], modes: int, chunk: int, shared_gripper: bool = False) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+def decode(out: NDArray[np.float64], modes: int, chunk: int, shared_gripper: bool = False, width: int = JOINTS) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
     """The committed chunk of one observation's output ``out`` (output_dim,): the most probable
     component's means (H, J; normalised) and gripper logits (H,), and which component it was."""
-    logits, mu, _, grip = split(np.asarray(out)[None], modes, chunk, shared_gripper)
+    logits, mu, _, grip = split(np.asarray(out)[None], modes, chunk, shared_gripper, width)
     k = int(np.argmax(logits[0]))
     return mu[0, k], grip[0, k], k

@@ -22,6 +22,22 @@ step's error from being integrated into the next.
   same component; measured better than a receding horizon). Its input adds the phase flags of :mod:`.phase` (gripper closed so far, released, block moved, lifted) for push and
   pick_place, so "before the grasp" and "after it" are different inputs.
 
+Two options change what every kind sees and predicts (defaults: as before):
+
+* ``inputs="relative"``: the network sees only translation-invariant features (:data:`RELATIVE_FIELDS`:
+  block from the grip point, goal from the block and from the grip point, the grip point's height,
+  the finger opening, both orientations, reach3's progress, the phase flags), not the absolute
+  joints, grip-point, block or goal positions. Push and pick_place on a table are (almost)
+  invariant to where the block is; these inputs let 25 demonstrations cover the workspace.
+* ``action_space="ee"``: the network predicts the grip point's next target positions (m, base
+  frame) **relative to the measured grip point** instead of joint targets, plus the gripper. The
+  runner turns the (ensembled) Cartesian target into a joint target with ardemo's own IK
+  (:class:`ardemo.robot.ik.FetchIK`, the stream tracker capture uses, warm-started from the
+  measured joints, joint limits and the velocity box of one control step kept; the orientation
+  held top-down, ``TOP_DOWN_QUAT``, as every recorded plan and the position-only capture hold
+  it) and emits the spec's action (joint delta of the commanded target), so evaluation,
+  rollouts and exports are unchanged. The network then need not learn the arm's kinematics.
+
 Needs PyTorch (the ``learn`` extra); :func:`~ardemo.learn.errors.require_torch` says what to
 install when it is missing.
 """
@@ -42,6 +58,13 @@ from .spec import ACTION_DIM, GRIPPER_ACTION, Spec
 POLICIES: tuple[str, ...] = ("bc", "bc-chunk", "bc-gmm")
 GMM_LOSSES: tuple[str, ...] = ("nll", "wta")
 EXECUTIONS: tuple[str, ...] = ("ensemble", "receding")
+INPUTS: tuple[str, ...] = ("all", "relative")
+ACTION_SPACES: tuple[str, ...] = ("joints", "ee")
+RELATIVE_FIELDS: tuple[str, ...] = ("gripper", "ee_quat", "block_quat", "goal_from_ee", "block_from_ee", "goal_from_block", "progress")
+"""Spec fields an ``inputs="relative"`` network sees (those the task has), plus the grip point's
+height (``ee_pos.z``) and the phase flags."""
+EE_TARGET_DIM = 3
+"""Target columns of an ``action_space="ee"`` policy: the grip point's x, y, z (m)."""
 OBS_STD_FLOOR = 1e-2
 """Smallest standard deviation an observation column is divided by (constant columns, e.g. an
 unrotated block's quaternion, would otherwise blow up)."""
@@ -71,6 +94,11 @@ class PolicyConfig:
             ``lifted`` flag (:mod:`.phase`).
         loss: ``bc-gmm``: ``nll`` (the mixture's likelihood, :func:`ardemo.learn.gmm.nll`) or
             ``wta`` (relaxed winner-takes-all, :func:`ardemo.learn.gmm.wta`).
+        inputs: ``all`` (the whole observation) or ``relative`` (:data:`RELATIVE_FIELDS`, see
+            the module notes).
+        action_space: ``joints`` (joint targets relative to the measured joints, rad) or ``ee``
+            (grip-point targets relative to the measured grip point, m, turned into joint
+            targets by IK in the runner).
     """
 
     kind: str = "bc"
@@ -85,6 +113,8 @@ class PolicyConfig:
     loss: str = "nll"
     lift_flag_m: float = LIFTED_M
     shared_gripper: bool = False
+    inputs: str = "all"
+    action_space: str = "joints"
 
     def __post_init__(self) -> None:
         if self.kind not in POLICIES:
@@ -107,6 +137,10 @@ class PolicyConfig:
             raise LearnError("the lift flag's height and a shared gripper belong to bc-gmm policies.")
         if not self.lift_flag_m > 0:
             raise LearnError("the lift flag's height must be positive.")
+        if self.inputs not in INPUTS:
+            raise LearnError(f"unknown policy inputs {self.inputs!r}; use {' or '.join(INPUTS)}.")
+        if self.action_space not in ACTION_SPACES:
+            raise LearnError(f"unknown action space {self.action_space!r}; use {' or '.join(ACTION_SPACES)}.")
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
 
     @classmethod
@@ -154,7 +188,8 @@ class Normalization:
 
     @classmethod
     def fit(cls, obs: NDArray[np.float64], actions: NDArray[np.float64], spec: Spec) -> Normalization:
-        """From training observations (M, D) and joint targets (M, 7+). Observations: per-column mean, but one scale
+        """From training observations (M, D) and targets (M, J: 7 joint targets or 3 grip-point
+        coordinates; further columns are ignored). Observations: per-column mean, but one scale
         per spec field (the root mean square of its columns' standard deviations), so a column
         that barely moved in the demonstrations (a roll joint, a quaternion component) is not
         blown up and small closed-loop deviations in it stay small."""
@@ -162,10 +197,10 @@ class Normalization:
         scale = np.empty_like(std)
         for sl in spec.obs_slices().values():
             scale[sl] = np.sqrt(np.mean(std[sl] ** 2))
+        targets = actions[:, :GRIPPER_ACTION]
         return cls(
             obs_mean=obs.mean(axis=0), obs_std=np.maximum(scale, OBS_STD_FLOOR),
-            act_mean=actions[:, :GRIPPER_ACTION].mean(axis=0),
-            act_std=np.maximum(actions[:, :GRIPPER_ACTION].std(axis=0), ACTION_STD_FLOOR),
+            act_mean=targets.mean(axis=0), act_std=np.maximum(targets.std(axis=0), ACTION_STD_FLOOR),
         )
 
     def to_dict(self) -> dict[str, list[float]]:
@@ -176,21 +211,44 @@ class Normalization:
         return cls(**{k: np.asarray(d[k], dtype=np.float64) for k in ("obs_mean", "obs_std", "act_mean", "act_std")})
 
 
+def input_columns(cfg: PolicyConfig, spec: Spec) -> NDArray[np.int64]:
+    """Which columns of ``[observation | phase flags]`` (normalised) the network sees: all of
+    them, or with ``inputs="relative"`` those of :data:`RELATIVE_FIELDS`, ``ee_pos.z`` and the
+    phase flags."""
+    n_phase = phase_dim(spec) if cfg.phase else 0
+    if cfg.inputs == "all":
+        return np.arange(spec.obs_dim + n_phase)
+    sl = spec.obs_slices()
+    cols = [sl["ee_pos"].start + 2]
+    for name in RELATIVE_FIELDS:
+        if name in sl:
+            cols += list(range(sl[name].start, sl[name].stop))
+    cols += list(range(spec.obs_dim, spec.obs_dim + n_phase))
+    return np.array(sorted(cols), dtype=np.int64)
+
+
 def input_dim(cfg: PolicyConfig, spec: Spec) -> int:
-    """Width of the network's input: the spec's observation, plus the phase flags if ``cfg.phase``."""
-    return spec.obs_dim + (phase_dim(spec) if cfg.phase else 0)
+    """Width of the network's input (:func:`input_columns`)."""
+    return len(input_columns(cfg, spec))
+
+
+def target_dim(cfg: PolicyConfig) -> int:
+    """Target columns per chunk step before the gripper logit: 7 joints, or 3 with ``action_space="ee"``."""
+    return EE_TARGET_DIM if cfg.action_space == "ee" else GRIPPER_ACTION
 
 
 def make_network(cfg: PolicyConfig, obs_dim: int) -> Any:
-    """The MLP: obs_dim (:func:`input_dim`) -> hidden... -> chunk * 8 outputs (normalised deltas,
-    gripper logit), or ``bc-gmm``'s mixture (:func:`ardemo.learn.gmm.output_dim`)."""
+    """The MLP: obs_dim (:func:`input_dim`) -> hidden... -> chunk * (targets + 1) outputs
+    (normalised targets, gripper logit; :func:`target_dim`), or ``bc-gmm``'s mixture
+    (:func:`ardemo.learn.gmm.output_dim`)."""
     torch = require_torch()
     layers: list[Any] = []
     width = obs_dim
     for h in cfg.hidden:
         layers += [torch.nn.Linear(width, h), torch.nn.ReLU()]
         width = h
-    out = gmm.output_dim(cfg.modes, cfg.chunk, cfg.shared_gripper) if cfg.kind == "bc-gmm" else cfg.chunk * ACTION_DIM
+    j = target_dim(cfg)
+    out = gmm.output_dim(cfg.modes, cfg.chunk, cfg.shared_gripper, j) if cfg.kind == "bc-gmm" else cfg.chunk * (j + 1)
     layers.append(torch.nn.Linear(width, out))
     return torch.nn.Sequential(*layers)
 
@@ -198,7 +256,7 @@ def make_network(cfg: PolicyConfig, obs_dim: int) -> Any:
 @dataclass
 class PolicyRunner:
     """A trained network acting in closed loop on one episode at a time (numpy in, numpy out).
-    ``spec``: the run's spec (needed for phase inputs)."""
+    ``spec``: the run's spec (needed for phase inputs, relative inputs and grip-point targets)."""
 
     net: Any
     cfg: PolicyConfig
@@ -209,38 +267,72 @@ class PolicyRunner:
     _t: int = 0
     _phase: PhaseTracker | None = None
     _phase_now: NDArray[np.float64] | None = None
+    _cols: NDArray[np.int64] | None = None
+    _ik: Any = None
+    last_ik: Any = None
+    """``action_space="ee"``: the :class:`~ardemo.robot.ik.IKResult` of the last step (None before)."""
+    last_ee_target: NDArray[np.float64] | None = None
+    """``action_space="ee"``: the grip-point target (m, base frame) the last step's IK solved for."""
 
     def __post_init__(self) -> None:
+        needs_spec = self.cfg.phase or self.cfg.inputs != "all" or self.cfg.action_space != "joints"
+        if needs_spec and self.spec is None:
+            raise LearnError("a policy with phase inputs, relative inputs or grip-point targets needs its spec to act.")
         if self.cfg.phase:
-            if self.spec is None:
-                raise LearnError("a policy with phase inputs needs its spec to act.")
             self._phase = PhaseTracker(self.spec, lifted_m=self.cfg.lift_flag_m)
+        if self.spec is not None:
+            self._cols = input_columns(self.cfg, self.spec)
+        if self.cfg.action_space == "ee":
+            from ..robot.ik import FetchIK
+
+            self._ik = FetchIK()
 
     def reset(self) -> None:
         """Forget the previous episode's chunks (and phase)."""
         self._history.clear()
         self._plan = None
         self._t = 0
+        self.last_ik = self.last_ee_target = None
         if self._phase is not None:
             self._phase.reset()
 
     def predict_chunk(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
-        """(chunk, 8) for one observation: absolute joint targets (rad) and the gripper logit
-        (``bc-gmm``: the most probable mode's chunk). With phase inputs, :meth:`act` supplies the
-        episode's phase; called directly, the phase is that of the current episode so far."""
+        """(chunk, J + 1) for one observation: absolute targets -- joint targets (rad, J = 7) or,
+        with ``action_space="ee"``, grip-point positions (m, base frame, J = 3) -- and the gripper
+        logit (``bc-gmm``: the most probable mode's chunk). With phase inputs, :meth:`act`
+        supplies the episode's phase; called directly, the phase is that of the current episode
+        so far."""
         torch = require_torch()
         obs = np.asarray(obs, dtype=np.float64)
         x = obs if self._phase is None else np.concatenate([obs, self._phase_now if self._phase_now is not None else self._phase.features(obs)])
         x = (x - self.norm.obs_mean) / self.norm.obs_std
+        if self._cols is not None:
+            x = x[self._cols]
         with torch.no_grad():
             out = self.net(torch.as_tensor(x, dtype=torch.float32)[None]).numpy().astype(np.float64)[0]
+        j = target_dim(self.cfg)
         if self.cfg.kind == "bc-gmm":
-            mu, grip, _ = gmm.decode(out, self.cfg.modes, self.cfg.chunk, self.cfg.shared_gripper)
+            mu, grip, _ = gmm.decode(out, self.cfg.modes, self.cfg.chunk, self.cfg.shared_gripper, j)
             y = np.concatenate([mu, grip[:, None]], axis=1)
         else:
-            y = out.reshape(self.cfg.chunk, ACTION_DIM)
-        y[:, :GRIPPER_ACTION] = obs[:GRIPPER_ACTION] + y[:, :GRIPPER_ACTION] * self.norm.act_std + self.norm.act_mean
+            y = out.reshape(self.cfg.chunk, j + 1)
+        here = self.spec.obs_field(obs, "ee_pos") if self.cfg.action_space == "ee" else obs[:GRIPPER_ACTION]
+        y[:, :j] = here + y[:, :j] * self.norm.act_std + self.norm.act_mean
         return y
+
+    def _joint_target(self, y: NDArray[np.float64], obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The joint target (rad) for this step's ensembled prediction ``y[:J]``: itself, or with
+        grip-point targets the IK's answer for that position (top-down), one stream step of one
+        control period from the measured joints (velocity box and joint limits kept)."""
+        if self.cfg.action_space == "joints":
+            return y[:GRIPPER_ACTION]
+        from ..robot.fetch import TOP_DOWN_QUAT
+
+        assert self.spec is not None
+        self.last_ee_target = y[:EE_TARGET_DIM].copy()
+        self._ik.reset(obs[:GRIPPER_ACTION])
+        self.last_ik = self._ik.track(self.last_ee_target, TOP_DOWN_QUAT, dt=self.spec.control_dt)
+        return self.last_ik.joints
 
     def act(self, obs: NDArray[np.float64], target: NDArray[np.float64]) -> NDArray[np.float64]:
         """The spec action (8,) for this control step: the change of the commanded joint target
@@ -248,8 +340,9 @@ class PolicyRunner:
         ``obs`` starts with the measured joints (the spec's first field)."""
         t = self._t
         self._t += 1
+        obs = np.asarray(obs, dtype=np.float64)
         if self._phase is not None:
-            self._phase_now = self._phase.features(np.asarray(obs, dtype=np.float64))
+            self._phase_now = self._phase.features(obs)
         if self.cfg.chunk == 1:
             y = self.predict_chunk(obs)[0]
         elif self.cfg.execution == "receding":
@@ -264,8 +357,8 @@ class PolicyRunner:
             w = np.exp(-self.cfg.ensemble_decay * np.arange(len(preds)))
             y = (w[:, None] * preds).sum(axis=0) / w.sum()
         a = np.empty(ACTION_DIM)
-        a[:GRIPPER_ACTION] = y[:GRIPPER_ACTION] - np.asarray(target, dtype=np.float64)
-        a[GRIPPER_ACTION] = 1.0 if y[GRIPPER_ACTION] > 0 else -1.0
+        a[:GRIPPER_ACTION] = self._joint_target(y, obs) - np.asarray(target, dtype=np.float64)
+        a[GRIPPER_ACTION] = 1.0 if y[-1] > 0 else -1.0
         if self._phase is not None:
             self._phase.commanded(a[GRIPPER_ACTION])
             self._phase_now = None

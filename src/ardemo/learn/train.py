@@ -37,7 +37,7 @@ from .data import Drop, LearningEpisode, build_learning_data, describe_drops
 from . import gmm
 from .errors import LearnError, require_torch
 from .phase import phase_features
-from .policy import ACTION_DIM, GRIPPER_ACTION, Normalization, PolicyConfig, input_dim, make_network
+from .policy import GRIPPER_ACTION, Normalization, PolicyConfig, input_columns, input_dim, make_network
 from .spec import SPEC_VERSION, Spec
 
 RUN_FORMAT = "ardemo.learn.run/1"
@@ -233,6 +233,21 @@ def _training_arrays(episodes: list[LearningEpisode], policy: PolicyConfig, trai
     return np.stack(obs_c), targets, grip, np.stack(joints_c)
 
 
+def _relative_targets(spec: Spec, policy: PolicyConfig, obs_c: np.ndarray, targets: np.ndarray, joints_c: np.ndarray) -> np.ndarray:
+    """The regression labels (C, M, H, J) of :func:`_training_arrays`' samples: the next joint
+    targets relative to each copy's measured joints (rad, J = 7), or with ``action_space="ee"``
+    the grip point at those targets (FK) relative to each copy's measured grip point (m, base
+    frame, J = 3; a perturbed copy's grip point is its own FK, :meth:`Spec.with_arm`)."""
+    if policy.action_space == "joints":
+        return targets[None] - joints_c[:, :, None, :]
+    from ..robot.kinematics import FetchKinematics
+
+    m, h = targets.shape[:2]
+    pos = FetchKinematics().fk_many(targets.reshape(-1, targets.shape[-1]))[0].reshape(m, h, 3)
+    ee = obs_c[..., spec.obs_slices()["ee_pos"]]  # (C, M, 3)
+    return pos[None] - ee[:, :, None, :]
+
+
 def train_policy(
     episodes: list[LearningEpisode], policy: PolicyConfig, train: TrainConfig, progress: ProgressFn | None = None,
 ) -> tuple[dict[str, Any], TaskReport]:
@@ -246,15 +261,16 @@ def train_policy(
     task = episodes[0].task
     spec: Spec = episodes[0].spec
     obs_c, targets, grip, joints_c = _training_arrays(episodes, policy, train)
-    rel = targets[None] - joints_c[:, :, None, :]  # (C, M, H, 7): next targets relative to the measured joints
-    norm = Normalization.fit(obs_c[0][:, :spec.obs_dim], rel[:, :, 0, :].reshape(-1, rel.shape[-1]), spec)
+    rel = _relative_targets(spec, policy, obs_c, targets, joints_c)  # (C, M, H, J)
+    j = rel.shape[-1]
+    norm = Normalization.fit(obs_c[0][:, :spec.obs_dim], rel[:, :, 0, :].reshape(-1, j), spec)
     extra = obs_c.shape[2] - spec.obs_dim  # phase flags (0/1): not scaled
     norm.obs_mean = np.concatenate([norm.obs_mean, np.zeros(extra)])
     norm.obs_std = np.concatenate([norm.obs_std, np.ones(extra)])
-    x = (obs_c - norm.obs_mean) / norm.obs_std
-    y = np.empty(rel.shape[:3] + (ACTION_DIM,))
-    y[..., :GRIPPER_ACTION] = (rel - norm.act_mean) / norm.act_std
-    y[..., GRIPPER_ACTION] = (grip > 0)[None].astype(np.float64)
+    x = ((obs_c - norm.obs_mean) / norm.obs_std)[..., input_columns(policy, spec)]
+    y = np.empty(rel.shape[:3] + (j + 1,))
+    y[..., :j] = (rel - norm.act_mean) / norm.act_std
+    y[..., j] = (grip > 0)[None].astype(np.float64)
 
     threads = torch.get_num_threads()
     torch.set_num_threads(train.threads)
@@ -280,11 +296,11 @@ def train_policy(
                 c = which[idx]
                 xb, yb = X[c, idx], Y[c, idx]
                 if policy.kind == "bc-gmm":
-                    loss = (gmm.wta if policy.loss == "wta" else gmm.nll)(net(xb), yb[..., :GRIPPER_ACTION], yb[..., GRIPPER_ACTION], policy.modes, policy.chunk,
-                                                                          shared_gripper=policy.shared_gripper)
+                    loss = (gmm.wta if policy.loss == "wta" else gmm.nll)(net(xb), yb[..., :j], yb[..., j], policy.modes, policy.chunk,
+                                                                          shared_gripper=policy.shared_gripper, width=j)
                 else:
-                    out = net(xb).reshape(len(idx), policy.chunk, ACTION_DIM)
-                    loss = torch.mean((out[..., :GRIPPER_ACTION] - yb[..., :GRIPPER_ACTION]) ** 2) + bce(out[..., GRIPPER_ACTION], yb[..., GRIPPER_ACTION])
+                    out = net(xb).reshape(len(idx), policy.chunk, j + 1)
+                    loss = torch.mean((out[..., :j] - yb[..., :j]) ** 2) + bce(out[..., j], yb[..., j])
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
