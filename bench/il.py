@@ -38,8 +38,29 @@ import numpy as np
 TASKS = ("reach3", "push", "pick_place")
 VARIANTS = ("raw", "paper", "every-k", "awe")
 POLICIES = ("bc", "bc-chunk")
-EXTRA_POLICIES = ("bc-gmm",)
+EXTRA_POLICIES = ("bc-gmm", "bc-gmm-ee", "bc-gmm-ee-mirror", "bc-gmm-joints")
 """Policies run only when asked (``--policies bc,bc-chunk,bc-gmm``); their rows join the tables."""
+VARIANT_POLICIES: dict[str, tuple[str, dict, dict]] = {
+    "bc-gmm-ee": ("bc-gmm", {"action_space": "ee", "inputs": "relative"}, {}),
+    "bc-gmm-ee-mirror": ("bc-gmm", {"action_space": "ee", "inputs": "relative"}, {"mirror": True}),
+    "bc-gmm-joints": ("bc-gmm", {"action_space": "joints", "inputs": "all"}, {}),
+}
+"""Bench names for a policy kind with explicit settings: name -> (kind, PolicyConfig overrides,
+TrainConfig overrides). ``bc-gmm-ee``: grip-point targets with IK in the runner and
+translation-invariant inputs (bc-gmm's default since the third round; docs/learning.md,
+"Object-centric Cartesian actions"), ``-mirror`` with mirror-image copies; ``bc-gmm-joints``:
+the second round's joint targets on the whole observation (the rows named ``bc-gmm`` in caches
+made before the third round)."""
+
+
+def policy_settings(name: str, policy_kw: dict | None = None, train_kw: dict | None = None):
+    """The ``(PolicyConfig, TrainConfig)`` the bench trains ``name`` (a kind or a
+    :data:`VARIANT_POLICIES` name) with; ``policy_kw`` / ``train_kw`` override its settings."""
+    from ardemo.learn.policy import PolicyConfig
+    from ardemo.learn.train import TrainConfig
+
+    kind, pol, train = VARIANT_POLICIES.get(name, (name, {}, {}))
+    return PolicyConfig.for_kind(kind, **{**pol, **(policy_kw or {})}), TrainConfig(**{**train, **(train_kw or {})})
 SEEDS = (0, 1, 2)
 N_DEMOS = 25
 CURVE = (5, 10, 25, 50)
@@ -129,8 +150,7 @@ def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, e
     """Train one policy and evaluate it; the result dict is also written to results/<key>.json."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from ardemo.learn.evaluate import evaluate, success_rate
-    from ardemo.learn.policy import PolicyConfig
-    from ardemo.learn.train import TrainConfig, train_episodes
+    from ardemo.learn.train import train_episodes
 
     outp = Path(out)
     key = job_key(variant, task, policy, seed, n)
@@ -143,7 +163,8 @@ def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, e
         return res
     run = outp / "runs" / key
     t0 = time.perf_counter()
-    reports = train_episodes(eps, run, PolicyConfig.for_kind(policy), TrainConfig(epochs=epochs, seed=seed),
+    pol_cfg, train_cfg = policy_settings(policy, train_kw={"epochs": epochs, "seed": seed})
+    reports = train_episodes(eps, run, pol_cfg, train_cfg,
                              config={"bench": key, "ids": [e.id for e in eps]})
     train_s = time.perf_counter() - t0
     t0 = time.perf_counter()

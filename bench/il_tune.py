@@ -66,8 +66,7 @@ def main() -> None:
     name = args.name or "-".join([args.variant, args.task, args.policy, f"s{args.seed}"] + [s.replace("=", "") for s in args.set])
     eps, _ = il.learning_data(args.out, args.variant, args.task, il.N_DEMOS)
     run = args.out / "tune" / name
-    policy = PolicyConfig.for_kind(args.policy, **pol_kw)
-    train = TrainConfig(**train_kw)
+    policy, train = il.policy_settings(args.policy, pol_kw, train_kw)
     t0 = time.perf_counter()
     rep = train_episodes(eps, run, policy, train, config={"bench": name, "ids": [e.id for e in eps]})[0]
     train_s = time.perf_counter() - t0

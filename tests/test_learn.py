@@ -166,9 +166,12 @@ def test_cli_train_eval_and_missing_torch(demos, tmp_path):
     _, _, proc = demos
     env = {**os.environ, "MUJOCO_GL": "egl", "COLUMNS": "400"}
     ardemo = [sys.executable, "-m", "ardemo"]
-    r = subprocess.run([*ardemo, "train", str(proc.path), "--out", str(tmp_path / "run"), "--epochs", "2", "--policy", "bc-chunk"], capture_output=True, text=True, env=env)
+    r = subprocess.run([*ardemo, "train", str(proc.path), "--out", str(tmp_path / "run"), "--epochs", "2", "--policy", "bc-chunk",
+                        "--action-space", "ee", "--inputs", "relative"], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
     assert "reach3" in r.stdout and "config.json" in r.stdout
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert saved["policy"]["action_space"] == "ee" and saved["policy"]["inputs"] == "relative" and "--action-space ee" in saved["command"]
     r = subprocess.run([*ardemo, "eval", str(tmp_path / "run"), "--task", "pick_place"], capture_output=True, text=True, env=env)
     assert r.returncode == 1 and r.stderr.strip().count("\n") == 0 and "not on pick_place" in r.stderr
     # review verdicts decide what trains: rejected never, unreviewed unless --accepted-only
@@ -314,7 +317,7 @@ def test_bc_gmm_trains_deterministically_acts_and_reloads(demos, tmp_path):
     assert loaded.runner.cfg == pol
     obs = np.zeros(loaded.spec.obs_dim)
     chunk = loaded.runner.predict_chunk(obs)
-    assert chunk.shape == (pol.chunk, 8) and np.all(np.isfinite(chunk))
+    assert chunk.shape == (pol.chunk, 4) and np.all(np.isfinite(chunk))  # grip-point targets (the default) and the gripper
     rows = evaluate(a.run, "reach3", episodes=2, seed=0, max_steps=40)
     assert len(rows) == 2 and all(1 <= r.steps <= 40 for r in rows)
     again = evaluate(b.run, "reach3", episodes=2, seed=0, max_steps=40)
@@ -337,7 +340,8 @@ def test_relative_inputs_leave_out_every_absolute_position():
     seen = [names[i] for i in input_columns(cfg, spec)]
     assert "ee_pos.z" in seen and "block_from_ee.x" in seen and "goal_from_block.y" in seen and seen.count("phase") == 4
     assert not any(n.startswith(("joints.", "block_pos.", "goal.")) or n in ("ee_pos.x", "ee_pos.y") for n in seen)
-    assert list(input_columns(PolicyConfig.for_kind("bc-gmm"), spec)) == list(range(spec.obs_dim + 4))
+    assert PolicyConfig.for_kind("bc-gmm").inputs == "relative"  # bc-gmm's default since the third round
+    assert list(input_columns(PolicyConfig.for_kind("bc-gmm", inputs="all"), spec)) == list(range(spec.obs_dim + 4))
 
 
 def test_ee_targets_label_from_the_perturbed_grip_point_act_through_ik_and_reload(demos, learning, tmp_path):
@@ -377,8 +381,35 @@ def test_ee_targets_label_from_the_perturbed_grip_point_act_through_ik_and_reloa
         env.close()
     assert np.median(errors) < 2e-3
     chunk = PolicyConfig.for_kind("bc-chunk", action_space="ee")
-    assert chunk.chunk == 8 and chunk.action_space == "ee"
+    assert chunk.chunk == 8 and chunk.action_space == "ee" and PolicyConfig.for_kind("bc-chunk").action_space == "joints"
     with pytest.raises(LearnError, match="action space"):
         PolicyConfig(action_space="cartesian")
     old = PolicyConfig.from_dict({k: v for k, v in pol.to_dict().items() if k not in ("inputs", "action_space")})
     assert old.inputs == "all" and old.action_space == "joints"  # a run saved before the options acts as trained
+
+
+def test_mirror_image_observations_are_fk_consistent_and_training_uses_them(demos, learning, tmp_path):
+    from ardemo.robot.kinematics import FetchKinematics
+
+    eps, _ = learning
+    spec = eps[0].spec
+    obs = eps[0].obs[::10]
+    m = spec.mirror_y(obs)
+    kin = FetchKinematics()
+    pos, quat = kin.fk_many(spec.obs_field(obs, "joints"))
+    fk = spec.with_arm(obs, spec.obs_field(obs, "joints"), pos, quat)  # the FK pose of the measured joints
+    mpos, mquat = kin.fk_many(spec.obs_field(m, "joints"))
+    mfk = spec.mirror_y(fk)  # the mirrored arm is where the mirrored grip pose is
+    np.testing.assert_allclose(spec.obs_field(mfk, "ee_pos"), mpos, atol=1e-9)
+    np.testing.assert_allclose(spec.obs_field(mfk, "ee_quat"), np.where(mquat[:, :1] < 0, -mquat, mquat), atol=1e-9)
+    np.testing.assert_allclose(spec.obs_field(m, "goal_from_ee"), spec.obs_field(m, "goal") - spec.obs_field(m, "ee_pos"), atol=1e-12)
+    assert np.allclose(spec.obs_field(m, "ee_pos")[:, 1], -spec.obs_field(obs, "ee_pos")[:, 1])
+    np.testing.assert_allclose(spec.mirror_y(m), obs, atol=1e-15)
+    _, _, proc = demos
+    pol = PolicyConfig.for_kind("bc-chunk", hidden=(32,), action_space="ee", inputs="relative")
+    a = train_run(proc.path, tmp_path / "m", pol, TrainConfig(epochs=3, seed=0, mirror=True))
+    b = train_run(proc.path, tmp_path / "n", pol, TrainConfig(epochs=3, seed=0))
+    ca, cb = (torch.load(r.run / "reach3.pt", weights_only=True) for r in (a, b))
+    assert ca["train"]["mirror"] and not cb["train"]["mirror"]
+    # the mirror copies are in the data: the grip point's y is centred on the mirror plane
+    assert abs(ca["norm"]["obs_mean"][spec.obs_slices()["ee_pos"].start + 1]) < 1e-9 < abs(cb["norm"]["obs_mean"][spec.obs_slices()["ee_pos"].start + 1])

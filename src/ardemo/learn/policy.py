@@ -148,7 +148,8 @@ class PolicyConfig:
         """The default config of ``kind`` (``bc-chunk``: a chunk of 8 = 0.32 s at 25 Hz;
         ``bc-gmm``: :data:`GMM_DEFAULTS`, a chunk of 16 as 5 modes, temporal ensembling of the
         committed chunks, phase inputs (lift flag at 5 cm), approach labels at 0.005 rad/step,
-        winner-takes-all loss, one gripper logit per step shared by the modes)."""
+        winner-takes-all loss, one gripper logit per step shared by the modes, grip-point targets
+        with IK in the runner and translation-invariant inputs)."""
         if kind == "bc-gmm":
             for k, v in GMM_DEFAULTS.items():
                 kwargs.setdefault(k, v)
@@ -170,11 +171,13 @@ class PolicyConfig:
 
 
 GMM_DEFAULTS: dict[str, Any] = {"chunk": 16, "modes": 5, "phase": True, "execution": "ensemble", "receding_steps": 8, "approach_speed": 0.005, "loss": "wta",
-                                "shared_gripper": True, "lift_flag_m": 0.05}
+                                "shared_gripper": True, "lift_flag_m": 0.05, "action_space": "ee", "inputs": "relative"}
 """``bc-gmm``'s defaults (:meth:`PolicyConfig.for_kind`), chosen on the first 30 evaluation scenes
-of the bench, training seed 0 (docs/learning.md). A run stores its settings, so runs trained before
-``shared_gripper`` and ``lift_flag_m`` were defaults load with what they were trained with (the
-dataclass defaults: per-component gripper logits, lift flag at 2 cm)."""
+of the bench, training seed 0, and measured on all 50 with 3 seeds (docs/learning.md). A run
+stores its settings, so runs trained before ``shared_gripper`` and ``lift_flag_m``, or before
+``action_space`` and ``inputs`` were defaults, load with what they were trained with (the
+dataclass defaults: per-component gripper logits, lift flag at 2 cm; joint targets, every
+observation column)."""
 
 
 @dataclass

@@ -128,6 +128,10 @@ ACTION_FIELDS: tuple[Field, ...] = (
     Field("joint_delta", 7, "rad", "", "change of the arm joint target over one control step, ARM_JOINTS order", tuple(ARM_JOINTS)),
     Field("gripper", 1, "1", "", "gripper command: +1 close, -1 open", ("command",), INTERP_HOLD),
 )
+MIRROR_Y_JOINTS = np.array([-1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+"""Sign of each arm joint (``ARM_JOINTS`` order) in the mirror image y -> -y: the joints about
+vertical or forward axes (pan, the three rolls) turn the other way, those about sideways axes
+(lift, elbow, wrist flex) do not."""
 ACTION_DIM = 8
 GRIPPER_ACTION = 7
 """Column of the gripper command in an action vector."""
@@ -228,6 +232,26 @@ class Spec:
         out[..., sl["goal_from_ee"]] = out[..., sl["goal"]] - ee_pos
         if "block_from_ee" in sl:
             out[..., sl["block_from_ee"]] = out[..., sl["block_pos"]] - ee_pos
+        return out
+
+    def mirror_y(self, obs: NDArray) -> NDArray[np.float64]:
+        """Observations ``obs`` (..., D; extra columns past D, e.g. phase flags, are kept) of
+        the **mirror image** of the scene in the base frame's x-z plane (y -> -y): every
+        position's y negated, every quaternion (w, x, y, z) -> (w, -x, y, -z) (the reflected
+        rotation, still w >= 0), the arm joints mirrored with :data:`MIRROR_Y_JOINTS` (the
+        Fetch arm is mirror-symmetric: FK of the mirrored joints is the mirrored grip pose,
+        exactly), flags and the finger opening unchanged. Training uses it to double the
+        demonstrations of tasks whose scenes and plans are symmetric in y (push, pick_place,
+        reach3 here)."""
+        out = np.array(obs, dtype=np.float64, copy=True)
+        for f, sl in zip(self.obs_fields, self.obs_slices().values()):
+            if f.name == "joints":
+                out[..., sl] *= MIRROR_Y_JOINTS
+            elif f.components == _XYZ:
+                out[..., sl.start + 1] *= -1.0
+            elif f.components == _WXYZ:
+                out[..., sl.start + 1] *= -1.0
+                out[..., sl.start + 3] *= -1.0
         return out
 
     # -- observing the simulator -----------------------------------------------------------

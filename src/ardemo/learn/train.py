@@ -38,7 +38,7 @@ from . import gmm
 from .errors import LearnError, require_torch
 from .phase import phase_features
 from .policy import GRIPPER_ACTION, Normalization, PolicyConfig, input_columns, input_dim, make_network
-from .spec import SPEC_VERSION, Spec
+from .spec import MIRROR_Y_JOINTS, SPEC_VERSION, Spec
 
 RUN_FORMAT = "ardemo.learn.run/1"
 """Version of the run directory layout and checkpoint contents."""
@@ -70,6 +70,9 @@ class TrainConfig:
             policy closes and opens that many steps (0.12 s) before the demonstrator did, so a
             resting state just before a grasp is labelled with the grasp, not with the wait.
         threads: torch threads (1 keeps runs bit-reproducible and the 2-core machine shared).
+        mirror: also train on the mirror image (y -> -y, :meth:`Spec.mirror_y`) of every sample
+            and its copies, labels mirrored too: twice the demonstrations for tasks whose scenes
+            and plans are symmetric in y (each epoch draws a sample's original or mirror copy).
     """
 
     epochs: int = 100
@@ -82,6 +85,7 @@ class TrainConfig:
     idle_threshold: float = 0.015
     gripper_lead: int = 6
     threads: int = 1
+    mirror: bool = False
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0 or self.threads < 1 or self.joint_noise < 0 or self.noise_copies < 0:
@@ -263,7 +267,13 @@ def train_policy(
     obs_c, targets, grip, joints_c = _training_arrays(episodes, policy, train)
     rel = _relative_targets(spec, policy, obs_c, targets, joints_c)  # (C, M, H, J)
     j = rel.shape[-1]
-    norm = Normalization.fit(obs_c[0][:, :spec.obs_dim], rel[:, :, 0, :].reshape(-1, j), spec)
+    fit_obs = obs_c[0][:, :spec.obs_dim]  # the data (not the perturbed copies)
+    if train.mirror:  # the mirror image of every copy: copies C .. 2C-1
+        flip = MIRROR_Y_JOINTS if policy.action_space == "joints" else np.array([1.0, -1.0, 1.0])
+        fit_obs = np.concatenate([fit_obs, spec.mirror_y(fit_obs)])
+        obs_c = np.concatenate([obs_c, spec.mirror_y(obs_c)])
+        rel = np.concatenate([rel, rel * flip])
+    norm = Normalization.fit(fit_obs, rel[:, :, 0, :].reshape(-1, j), spec)
     extra = obs_c.shape[2] - spec.obs_dim  # phase flags (0/1): not scaled
     norm.obs_mean = np.concatenate([norm.obs_mean, np.zeros(extra)])
     norm.obs_std = np.concatenate([norm.obs_std, np.ones(extra)])
@@ -404,7 +414,9 @@ def train_run(
         raise LearnError(f"none of the {len(ids)} episodes of {ds.path} replays successfully, so there is nothing to train on (e.g. {first}).")
     config = {
         "command": shlex.join(["ardemo", "train", str(ds.path), "--out", str(out), "--policy", policy.kind, "--epochs", str(train.epochs),
-                               "--seed", str(train.seed)] + (["--accepted-only"] if accepted_only else [])),
+                               "--seed", str(train.seed)] + (["--accepted-only"] if accepted_only else [])
+                              + (["--action-space", policy.action_space] if policy.action_space != "joints" else [])
+                              + (["--inputs", policy.inputs] if policy.inputs != "all" else [])),
         "dataset": str(Path(ds.path).resolve()), "accepted_only": accepted_only, "task": task, "ids": list(ids),
         "drops": [asdict(d) for d in drops], "selection": summary,
     }
