@@ -69,18 +69,36 @@ def prepare_datasets(out: Path, n_max: int, tasks=TASKS, push_style: str = "face
     raw = Dataset.open_or_create(out / "raw")
     for task in tasks:
         have = len(raw.ids(task=task))
+        if have and not _order_file(out, task).exists():  # a cache from before the list
+            _order_file(out, task).write_text("".join(i + "\n" for i in source_ids(out, task, have)))
         if have < n_max:
             demonstrator_task = PushTask(push_style=push_style) if task == "push" else task
-            synthesize_dataset(raw, demonstrator_task, n_max - have, seed=0, start_index=have)
+            ids = synthesize_dataset(raw, demonstrator_task, n_max - have, seed=0, start_index=have)
+            with open(_order_file(out, task), "a") as f:
+                f.writelines(i + "\n" for i in ids)
     for m in VARIANTS[1:]:
         if not (out / m).exists():
             process_dataset(raw, Dataset.create(out / m), m)
 
 
+def _order_file(out: Path, task: str) -> Path:
+    """Where :func:`prepare_datasets` lists ``task``'s raw episode ids in synthesis order."""
+    return out / f"order-{task}.txt"
+
+
 def source_ids(out: Path, task: str, n: int) -> list[str]:
-    """The first ``n`` raw demonstrations of ``task`` in recording order (by the demonstrator's index)."""
+    """The first ``n`` raw demonstrations of ``task`` in synthesis order (the demonstrator's index).
+
+    The order comes from the list :func:`prepare_datasets` writes: episodes carry their creation
+    time only to the second and several are synthesized per second, so sorting by it would pick a
+    different first ``n`` on every machine. Caches made before the list existed fall back to that
+    sort (creation time, then id).
+    """
     from ardemo.dataset import Dataset
 
+    order = _order_file(out, task)
+    if order.exists():
+        return order.read_text().split()[:n]
     raw = Dataset.open(out / "raw")
     rows = sorted(raw.catalog(task=task), key=lambda r: (r.created, r.id))
     return [r.id for r in rows[:n]]
