@@ -22,7 +22,8 @@ step's error from being integrated into the next.
   same component; measured better than a receding horizon). Its input adds the phase flags of :mod:`.phase` (gripper closed so far, released, block moved, lifted) for push and
   pick_place, so "before the grasp" and "after it" are different inputs.
 
-Two options change what every kind sees and predicts (defaults: as before):
+Two options change what every kind sees and predicts (``bc-gmm`` uses both by default since
+issue 10's third round; ``bc`` and ``bc-chunk`` do not):
 
 * ``inputs="relative"``: the network sees only translation-invariant features (:data:`RELATIVE_FIELDS`:
   block from the grip point, goal from the block and from the grip point, the grip point's height,

@@ -12,8 +12,9 @@ A **run directory** holds:
 
 Training is supervised learning on the fixed-rate data of :mod:`ardemo.learn.data`: Adam,
 cosine-decayed learning rate, mini-batches; loss = MSE of the normalised joint targets (relative
-to the measured joints, see :mod:`.policy`) + binary cross-entropy of the gripper command, over
-every step of the chunk. The data are augmented with copies whose arm joints are perturbed
+to the measured joints, see :mod:`.policy`; or grip-point targets relative to the measured grip
+point with ``action_space="ee"``) + binary cross-entropy of the gripper command, over every step
+of the chunk (``bc-gmm``: the mixture's loss, :mod:`.gmm`). The data are augmented with copies whose arm joints are perturbed
 (observations recomputed with FK), labelled with the same targets: corrective labels for free. Small MLPs on low-dimensional
 data: seconds to a minute per task on one CPU thread.
 """
@@ -414,9 +415,8 @@ def train_run(
         raise LearnError(f"none of the {len(ids)} episodes of {ds.path} replays successfully, so there is nothing to train on (e.g. {first}).")
     config = {
         "command": shlex.join(["ardemo", "train", str(ds.path), "--out", str(out), "--policy", policy.kind, "--epochs", str(train.epochs),
-                               "--seed", str(train.seed)] + (["--accepted-only"] if accepted_only else [])
-                              + (["--action-space", policy.action_space] if policy.action_space != "joints" else [])
-                              + (["--inputs", policy.inputs] if policy.inputs != "all" else [])),
+                               "--seed", str(train.seed), "--action-space", policy.action_space, "--inputs", policy.inputs]
+                              + (["--accepted-only"] if accepted_only else [])),
         "dataset": str(Path(ds.path).resolve()), "accepted_only": accepted_only, "task": task, "ids": list(ids),
         "drops": [asdict(d) for d in drops], "selection": summary,
     }
