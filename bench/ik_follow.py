@@ -22,7 +22,12 @@ A stream is *followable* when some trajectory is within 1 mm on every frame from
 ``--free-start`` also frees ``q_s`` itself (within the box, a small pull towards the tracker's):
 what the arm would have needed when the target became reachable.
 
-    nice -n 15 .venv/bin/python bench/ik_follow.py [--seed 1] [--streams 1178,1514] [--free-start]
+``--early-weight`` sets the weight of the frames before back + 0.5 s (1 = every frame counts
+alike). Results (1178 and 1514 of seed 1 followable, 993 of seed 2 not): docs/ik.md, "Following
+the last ones".
+
+    nice -n 15 .venv/bin/python bench/ik_follow.py [--seed 1] [--streams 1178,1514] [--early-weight 1e-3]
+    nice -n 15 .venv/bin/python bench/ik_follow.py --seed 2 --streams 993 --free-start [--pull 0.1]
 """
 
 from __future__ import annotations
@@ -206,6 +211,7 @@ def main() -> None:
     ap.add_argument("--streams", default="1178,1514")
     ap.add_argument("--rev", default=None, help="git revision of src/ardemo/robot/ik.py for the tracker")
     ap.add_argument("--free-start", action="store_true", help="free the joints at back - 1 as well (what the arm would have needed)")
+    ap.add_argument("--early-weight", type=float, default=EARLY_WEIGHT, help="weight of the frames before back + 0.5 s (1 = every frame alike)")
     ap.add_argument("--pull", type=float, default=1e-3, help="m/rad: with --free-start, the weight pulling the free start towards the tracker's")
     args = ap.parse_args()
     console = Console()
@@ -223,7 +229,7 @@ def main() -> None:
         q_s = Qt[back - 1]
         T = streams["pos"][k, back:]
         late = np.arange(back, N) >= back + LATE
-        w = np.where(late, 1.0, EARLY_WEIGHT)
+        w = np.where(late, 1.0, args.early_weight)
         prob = Follow(fk, q_s, T, w, ik.lower, ik.upper, vstep, free_start=args.free_start, start_pull=args.pull)
         ofs = 1 if args.free_start else 0
         late_rows = np.concatenate([[False], late]) if args.free_start else late

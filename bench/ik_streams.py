@@ -16,7 +16,8 @@ Each failing stream is also tested for the static part of recoverability: the le
 error reachable at ``back`` + 0.5 s from the joints at ``back`` within the velocity limits
 (box-bounded least squares from 12 starts) for the target of that frame. A stream whose least
 error exceeds 1 mm cannot be recovered by any tracker from where the arm was; one below 1 mm may
-still be one whose moving target cannot be followed from there on (docs/ik.md).
+still be one whose moving target cannot be followed from there on (``bench/ik_follow.py`` solves
+for the whole trajectory; docs/ik.md).
 
 ``--rev REV`` runs ``src/ardemo/robot/ik.py`` of that git revision instead of the working tree
 (the before/after comparison, in this process); ``--streams 986,1178`` runs only those streams of
