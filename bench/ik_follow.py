@@ -44,7 +44,7 @@ from rich.console import Console
 from rich.table import Table
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from ik_streams import LATE, ik_class  # noqa: E402  (FetchIK of a revision; the 0.5 s in frames)
+from ik_streams import LATE, ik_class, run_one  # noqa: E402  (FetchIK of a revision; the 0.5 s in frames)
 from test_ik_streams import RATE, VMAX, make_streams  # noqa: E402  (the test's own stream generator)
 
 from ardemo.robot import ARM_JOINTS, FetchKinematics  # noqa: E402
@@ -193,17 +193,6 @@ class Follow:
         return best[1], best[2]
 
 
-def tracker_run(ik, streams: dict, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """The tracker's joints (N, 7) and position errors (N,) on stream ``k``."""
-    ik.reset(streams["q0"][k])
-    N = streams["pos"].shape[1]
-    Q, pe = np.empty((N, 7)), np.empty(N)
-    for i in range(N):
-        r = ik.track(streams["pos"][k, i], streams["quat"][k, i], dt=1.0 / RATE)
-        Q[i], pe[i] = r.joints, r.pos_error
-    return Q, pe
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=2000)
@@ -225,7 +214,7 @@ def main() -> None:
     for c in ("stream", "start", "max error (mm)", "followable", "pan at back / +0.5 s / end", "upperarm roll at back / +0.5 s / end", "CPU s"):
         table.add_column(c, justify="right" if c not in ("stream", "start") else "left")
     for k in [int(s) for s in args.streams.split(",")]:
-        Qt, pe = tracker_run(ik, streams, k)
+        pe, _, _, Qt = run_one(ik, streams, k)
         q_s = Qt[back - 1]
         T = streams["pos"][k, back:]
         late = np.arange(back, N) >= back + LATE

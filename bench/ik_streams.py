@@ -21,9 +21,11 @@ for the whole trajectory; docs/ik.md).
 
 ``--rev REV`` runs ``src/ardemo/robot/ik.py`` of that git revision instead of the working tree
 (the before/after comparison, in this process); ``--streams 986,1178`` runs only those streams of
-the ``--n`` generated (the same targets as in the whole run: a late stream's case in a second).
+the ``--n`` generated (the same targets as in the whole run: a late stream's case in a second);
+``--against REV`` runs that revision's as well, alternating stream by stream in this process (the
+CPU ratio and its late streams).
 
-    nice -n 15 .venv/bin/python bench/ik_streams.py [--n 2000] [--seed 1] [--rev main] [--streams I,J]
+    nice -n 15 .venv/bin/python bench/ik_streams.py [--n 2000] [--seed 1] [--rev main] [--streams I,J] [--against main]
 """
 
 from __future__ import annotations
@@ -94,12 +96,25 @@ def least_error(ik: FetchIK, q_back: np.ndarray, target: np.ndarray, horizon: fl
     return best
 
 
+def run_one(ik: FetchIK, streams: dict, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Track stream ``k`` from its start: per frame the position error (m), the orientation error
+    (rad), the at-limit flag and the joints (N, 7)."""
+    N = streams["pos"].shape[1]
+    ik.reset(streams["q0"][k])
+    pe, re, lim, Q = np.empty(N), np.empty(N), np.zeros(N, dtype=bool), np.empty((N, 7))
+    for i in range(N):
+        r = ik.track(streams["pos"][k, i], streams["quat"][k, i], dt=1.0 / RATE)
+        pe[i], re[i], lim[i], Q[i] = r.pos_error, r.rot_error, r.at_limit, r.joints
+    return pe, re, lim, Q
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=2000)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--rev", default=None, help="git revision of src/ardemo/robot/ik.py to run instead of the working tree")
     ap.add_argument("--streams", default=None, help="comma-separated stream indices to run (default: all --n)")
+    ap.add_argument("--against", default=None, help="git revision whose ik.py also runs, alternating stream by stream (CPU and late counts of both)")
     args = ap.parse_args()
     console = Console()
     streams = make_streams(args.n, seed=args.seed)
@@ -107,29 +122,32 @@ def main() -> None:
     if any(not 0 <= k < args.n for k in ks):
         ap.error(f"--streams must be indices below --n ({args.n})")
     ik = ik_class(args.rev)()
+    other = None if args.against is None else ik_class(args.against)()
+    other_cpu, other_late = 0.0, []
     back = streams["back"]
     N = streams["pos"].shape[1]
     n = len(ks)
     settle = np.zeros(n)
     classes: Counter[str] = Counter()
     failing: list[tuple[int, str, float, float]] = []
-    t0 = time.process_time()
+    cpu = 0.0
     for j, k in enumerate(progress(ks, description=f"{n} streams", console=console)):
-        ik.reset(streams["q0"][k])
-        pe, re, lim = np.empty(N), np.empty(N), np.zeros(N, dtype=bool)
-        q_back = streams["q0"][k]
-        for i in range(N):
-            r = ik.track(streams["pos"][k, i], streams["quat"][k, i], dt=1.0 / RATE)
-            pe[i], re[i], lim[i] = r.pos_error, r.rot_error, r.at_limit
-            if i == back - 1:
-                q_back = r.joints
+        if other is not None:  # first, so that neither always runs on the other's warm caches
+            c0 = time.process_time()
+            pe_o = run_one(other, streams, k)[0]
+            other_cpu += time.process_time() - c0
+            if np.any(pe_o[back + LATE :] > 1e-3):
+                other_late.append(k)
+        c0 = time.process_time()
+        pe, re, lim, Q = run_one(ik, streams, k)
+        q_back = Q[back - 1]
+        cpu += time.process_time() - c0
         over = np.nonzero(pe[back:] > 1e-3)[0]
         settle[j] = 0.0 if len(over) == 0 else (over[-1] + 1) / RATE
         c = classify(pe, re, lim, back)
         if c is not None:
             classes[c] += 1
             failing.append((k, c, float(settle[j]), least_error(ik, q_back, streams["pos"][k, back - 1 + LATE], LATE / RATE)))
-    cpu = time.process_time() - t0
     table = Table(title=f"{n} streams (seed {args.seed}, ik.py {args.rev or 'working tree'}), {cpu:.0f} CPU s")
     table.add_column("")
     table.add_column("value", justify="right")
@@ -139,6 +157,9 @@ def main() -> None:
         table.add_row(f"missing: {c}", str(classes[c]))
     recoverable = sum(1 for f in failing if f[3] <= 1e-3)
     table.add_row("missing, target at +0.5 s reachable from back", f"{recoverable} of {len(failing)}")
+    if other is not None:
+        table.add_row(f"ik.py {args.against}: CPU s, ratio", f"{other_cpu:.0f}, {cpu / max(other_cpu, 1e-9):.2f}x")
+        table.add_row(f"ik.py {args.against}: late", f"{len(other_late)} {other_late[:10]}")
     console.print(table)
     for k, c, s, e in failing[:20]:
         console.print(f"  stream {k}: {c}, settles at {s:.3f} s; least error reachable at 0.5 s {1e3 * e:.3f} mm")
