@@ -158,7 +158,7 @@ def main() -> None:
     recoverable = sum(1 for f in failing if f[3] <= 1e-3)
     table.add_row("missing, target at +0.5 s reachable from back", f"{recoverable} of {len(failing)}")
     if other is not None:
-        table.add_row(f"ik.py {args.against}: CPU s, ratio", f"{other_cpu:.0f}, {cpu / max(other_cpu, 1e-9):.2f}x")
+        table.add_row(f"CPU s: ik.py {args.against} vs this, ratio", f"{other_cpu:.1f} vs {cpu:.1f}, {cpu / max(other_cpu, 1e-9):.2f}x")
         table.add_row(f"ik.py {args.against}: late", f"{len(other_late)} {other_late[:10]}")
     console.print(table)
     for k, c, s, e in failing[:20]:

@@ -51,24 +51,6 @@ at its velocity limit in the lift's place (1997 -> 1998 of the 2,000 test stream
 a second seed's). Only while recovering, so the live path is unchanged (everywhere, at 0.01 m/rad,
 it was worse: 98.95 %).
 
-Look-ahead while recovering along a limit. A stream that comes back with a revolute joint within
-``PLAN_BAND`` (0.2 rad) of its box edge (the pan pinned at its limit, say) can meet the position
-at once and still fall behind the moving target later: frame by frame, with the position met, the
-orientation of a hand spun while away turns a roll joint the way the orientation wants, and the
-speed it loses there is what the position lacks 0.1-0.3 s on. So while such a stream recovers
-within reach, each frame plans the joints of the next ``PLAN_HORIZON_S`` (0.3 s; at most
-``PLAN_MAX_FRAMES`` frames) for the target extrapolated at its last velocity (the orientation
-held): the sum of each frame's objective with the orientation at ``RECOVER_WEIGHT`` (limit band
-included), every step within the velocity box, by a sequential box QP over the stacked frames
-(DAQP, ``PLAN_ITERATIONS`` Levenberg-Marquardt trials) warm-started from the previous plan; the
-answer is its first frame. The plan ends for the recovery when the position is met (within
-``PRIORITY_POS``) with slack in every joint, or after ``PLAN_MAX_S``; from there the frame-by-frame
-tracker takes the orientation back. While planning the stuck rule is held off (its orientation
-comes back slowly by design; handed to the pose weight 7-68 degrees off, the grip point was thrown
-20-67 mm). In ``tests/test_ik_streams.py`` 1998 -> 1999 of 2,000 streams, 1999 of the second seed's
-unchanged (its one late stream cannot be followed from where the arm was: docs/ik.md); it runs
-only while a stream recovers, so the live path does not see it.
-
 Position priority. Near the singularities of the stretched arm (elbow straight, wrist flex near
 zero) a pose path can need more joint speed on the arm's branch than the velocity limits give;
 the pose weight then trades position for orientation (in ``tests/test_ik_streams.py`` that kept
@@ -182,19 +164,6 @@ LAMBDA_MAX = 1e4
 """The damping at which a stalled iteration stops (a step would be below ~1e-4 of a gradient step)."""
 STEP_BOX = 0.6
 """rad: the largest change of one joint in one iteration (a trust box)."""
-PLAN_HORIZON_S = 0.3
-"""s: the look-ahead of a stream that recovers along a joint limit (see the module notes): the
-target extrapolated at its last velocity over this long, the joints of those frames planned."""
-PLAN_MAX_FRAMES = 12
-"""The most frames of that plan (at high frame rates the look-ahead is cut to this many)."""
-PLAN_BAND = LIMIT_BAND
-"""rad: a plan starts when a revolute joint of the previous answer is this close to its box edge."""
-PLAN_ITERATIONS = 4
-"""Trial steps per frame of the plan's sequential QP (the frame budget of ``track`` is 8 single-frame
-trials; a plan's trial costs about its frame count of those)."""
-PLAN_MAX_S = 1.0
-"""s: the longest a plan runs in one recovery (it holds the stuck rule off; after this the stream
-tracks frame by frame again and the stuck rule may search)."""
 _TIE_POS = 1e-5  # m: position errors closer than this are a tie (then the orientation decides)
 _TIE_ROT = 1e-4  # rad: orientation errors closer than this are a tie (then the nearer home)
 _STALL = 1e-7  # relative decrease of f over _STALL_WINDOW trials below which an iteration has stalled
@@ -279,8 +248,6 @@ class FetchIK:
         stream_orientation_cost: the orientation weight of :meth:`track` while it recovers from
             a target beyond reach (position first, see the module notes; at most
             ``orientation_cost``).
-        plan_horizon: s, the look-ahead of a stream that recovers along a joint limit (see the
-            module notes; 0 = frame by frame throughout).
     """
 
     def __init__(
@@ -293,7 +260,6 @@ class FetchIK:
         solver: str = "daqp",
         options: FetchModelOptions = FetchModelOptions(),
         stream_orientation_cost: float = PRIORITY_WEIGHT,
-        plan_horizon: float = PLAN_HORIZON_S,
     ) -> None:
         self.kin = FetchKinematics(options)
         self.model = self.kin.model
@@ -305,7 +271,6 @@ class FetchIK:
         self.orientation_cost = float(orientation_cost)
         self.stream_orientation_cost = min(float(stream_orientation_cost), self.orientation_cost)
         self.posture_cost = float(posture_cost)
-        self.plan_horizon = float(plan_horizon)
         m = self.model
         ids = [m.joint(mjcf_joint(n)).id for n in ARM_JOINTS]
         self._qadr = np.asarray(m.jnt_qposadr[ids], dtype=np.int64)
@@ -334,7 +299,6 @@ class FetchIK:
         # the limit band of a recovering stream: revolute joints only (the rolls have no limit)
         self._band_lo, self._band_hi = lo + LIMIT_BAND, hi - LIMIT_BAND
         self._band_lo[self._roll], self._band_hi[self._roll] = -np.inf, np.inf
-        self._rev = np.setdiff1d(np.arange(7), self._roll)
         margin = LIMIT_MARGIN + 1e-6  # IKResult.at_limit: at the box's edge (within 1e-6 rad)
         self._at_lo, self._at_hi = self.kin.lower + margin, self.kin.upper - margin
         self._jacp = np.zeros((3, m.nv))
@@ -365,11 +329,6 @@ class FetchIK:
         self._pose_q: NDArray[np.float64] | None = None  # the joints of the last answer, and their pose
         self._band_k = 0.0  # m/rad: the limit band's weight in the objective now (0 = off)
         self._pose: Pose | None = None
-        self._prev_tpos: NDArray[np.float64] | None = None  # the previous frame's target (m)
-        self._plan: NDArray[np.float64] | None = None  # a recovering stream's plan (frames, 7)
-        self._plan_since = 0.0  # stream time (s) the plan started
-        self._plan_done = False  # this recovery's plan has ended (met with slack, or PLAN_MAX_S)
-        self._plan_rows: dict[int, NDArray[np.float64]] = {}  # difference rows per frame count
 
     # -- kinematics and the objective -----------------------------------------------------------
     def _set_target(self, pos: ArrayLike, quat: ArrayLike | None) -> None:
@@ -605,9 +564,6 @@ class FetchIK:
         self._retry_at = -math.inf
         self._retry_target = None
         self._dest = None
-        self._prev_tpos = None
-        self._plan = None
-        self._plan_done = False
 
     @property
     def last_joints(self) -> NDArray[np.float64] | None:
@@ -693,103 +649,6 @@ class FetchIK:
             return evp, n + m, wp
         return ev, n + m, w
 
-    def _planned(self, q_prev: NDArray[np.float64], lo_b: NDArray[np.float64], hi_b: NDArray[np.float64], reach: NDArray[np.float64], dt: float, tvel: NDArray[np.float64]) -> tuple[_Eval, int, float]:
-        """One frame of a stream recovering along a limit (see the module notes): plan the joints
-        of the next H frames (``plan_horizon``) for the target extrapolated at its velocity
-        ``tvel`` (m/s; the orientation held), minimising the sum of each frame's objective with
-        the orientation at ``RECOVER_WEIGHT`` (limit band included), every step within the
-        velocity box ``reach`` and every frame within the box ``lo_b``..``hi_b``, by a sequential
-        box QP (Levenberg-Marquardt on the stacked frames, ``PLAN_ITERATIONS`` trials) warm
-        started from the previous plan; the answer is the plan's first frame. Returns it, the
-        trials used and the weight."""
-        H = max(2, min(PLAN_MAX_FRAMES, int(round(self.plan_horizon / dt))))
-        w = RECOVER_WEIGHT
-        tpos = self._tpos.copy()
-        targets = tpos + np.outer(np.arange(H) * dt, tvel)
-
-        def feasible(Q: NDArray[np.float64]) -> NDArray[np.float64]:
-            """Each frame clipped into the box and its step from the previous (the QP's answer
-            only to its tolerance)."""
-            prev = q_prev
-            for i in range(H):
-                Q[i] = np.minimum(np.maximum(Q[i], np.maximum(lo_b, prev - reach)), np.minimum(hi_b, prev + reach))
-                prev = Q[i]
-            return Q
-
-        Q = feasible(np.repeat(q_prev[None], H, 0) if self._plan is None or len(self._plan) != H else np.vstack([self._plan[1:], self._plan[-1:]]))
-
-        def evaluate(Q: NDArray[np.float64]) -> list[_Eval]:
-            out = []
-            for i in range(H):
-                self._tpos = targets[i]
-                out.append(self._eval(Q[i], w))
-            return out
-
-        evs = evaluate(Q)
-        F = sum(e.f for e in evs)
-        n = 7 * H
-        rows = self._plan_rows.get(H)
-        if rows is None:  # q_i - q_{i-1}, i = 1..H-1
-            rows = np.zeros((7 * (H - 1), n))
-            idx = np.arange(7 * (H - 1))
-            rows[idx, idx + 7] = 1.0
-            rows[idx, idx] = -1.0
-            self._plan_rows[H] = rows
-        sense = np.zeros(n + len(rows), dtype=c_int)
-        lam = LAMBDA0
-        model = None
-        it = 0
-        while it < PLAN_ITERATIONS:
-            if model is None:
-                Hm = np.zeros((n, n))
-                g = np.empty(n)
-                for i, e in enumerate(evs):
-                    self._tpos = targets[i]
-                    self._eval(e.q, w)  # its kinematics into self.data for the Jacobians
-                    A, gi = self._gradient_model(e, w)
-                    Hm[7 * i : 7 * i + 7, 7 * i : 7 * i + 7] = A
-                    g[7 * i : 7 * i + 7] = gi
-                model = (Hm, g)
-            Hm, g = model
-            lb = np.maximum(lo_b - Q, -STEP_BOX)
-            ub = np.minimum(hi_b - Q, STEP_BOX)
-            lb[0] = np.maximum(lb[0], q_prev - reach - Q[0])
-            ub[0] = np.minimum(ub[0], q_prev + reach - Q[0])
-            D = np.diff(Q, axis=0)
-            blo = np.minimum(np.concatenate([lb.ravel(), (-reach - D).ravel()]), 0.0)
-            bup = np.maximum(np.concatenate([ub.ravel(), (reach - D).ravel()]), 0.0)
-            Hl = Hm + lam * np.eye(n)
-            if _daqp is not None and self.solver == "daqp":
-                x, _, flag, _ = _daqp.solve(Hl, g, rows, bup, blo, sense)
-                x = x if flag > 0 else None
-            else:
-                import qpsolvers
-
-                G = np.vstack([rows, -rows])
-                x = qpsolvers.solve_qp(Hl, g, G, np.concatenate([bup[n:], -blo[n:]]), lb=blo[:n], ub=bup[:n], solver=self.solver)
-            it += 1
-            if x is None:
-                lam *= 4.0
-                continue
-            Qt = feasible(Q + x.reshape(H, 7))
-            trial = evaluate(Qt)
-            Ft = sum(e.f for e in trial)
-            if Ft < F:
-                Q, evs, F, model = Qt, trial, Ft, None
-                lam = max(lam / 3.0, LAMBDA_MIN)
-            else:
-                lam *= 4.0
-                if lam > LAMBDA_MAX:
-                    break
-        self._plan = Q
-        self._tpos = tpos
-        return self._eval(Q[0], w), it, w
-
-    def _near_limit(self, q: NDArray[np.float64]) -> bool:
-        """A revolute joint of ``q`` is within ``PLAN_BAND`` of its box edge."""
-        r = self._rev
-        return bool(np.any((q[r] <= self.lower[r] + PLAN_BAND) | (q[r] >= self.upper[r] - PLAN_BAND)))
-
     def _carry(self, lam: float) -> None:
         """Keep a frame's final damping for the next frame, unless the frame stalled beyond
         ``LAMBDA_MAX``: then the next starts from ``LAMBDA0`` (its target has moved; carried on,
@@ -823,9 +682,6 @@ class FetchIK:
             return res
         self._set_target(pos, quat)
         dt = 1.0 / 60.0 if dt is None or not math.isfinite(dt) or dt <= 0 else float(dt)
-        # the target's velocity (m/s) over the last interval: a recovering stream's look-ahead
-        tvel = None if self._prev_tpos is None else (self._tpos - self._prev_tpos) / dt
-        self._prev_tpos = self._tpos.copy()
         self._t += dt
         q_prev = self._last
         reach = self.vmax * min(dt, MAX_STEP_DT)
@@ -851,21 +707,10 @@ class FetchIK:
                 self._stuck_ref = None
                 return self._result(ev, iters, velocity_limited=self._dest is not None)
             self._dest = None  # the target left the reach of that branch: track locally
-        # recovering within reach along a limit: the look-ahead plan (see the module notes)
-        if self._plan is not None and self._t - self._plan_since > PLAN_MAX_S + 1e-9:
-            self._plan, self._plan_done = None, True
-        plan = self._recovering and self._in_reach() and tvel is not None and self.plan_horizon > 0.0 and not self._plan_done
-        if plan and (self._plan is not None or self._near_limit(q_prev)):
-            if self._plan is None:
-                self._plan_since = self._t
-            ev, n, w = self._planned(q_prev, lo_b, hi_b, reach, dt, tvel)
-        else:
-            self._plan = None
-            ev, n, w = self._stream_descent(q_prev, w, lo, hi)
+        ev, n, w = self._stream_descent(q_prev, w, lo, hi)
         iters += n
         limited = bool(np.any(np.abs(ev.q - q_prev) >= reach * (1.0 - 1e-9)))
-        # nearly met, at full speed or planning (its orientation comes back slowly): not stuck
-        if (ev.pe <= STUCK_POS and ev.re <= STUCK_ROT) or limited or self._plan is not None:
+        if (ev.pe <= STUCK_POS and ev.re <= STUCK_ROT) or limited:  # nearly met, or at full speed: not stuck
             self._stuck_ref = None
         elif not self._stuck(ev):
             pass
@@ -883,12 +728,8 @@ class FetchIK:
                 ev = self._eval(np.minimum(np.maximum(dest.q, lo), hi), w)
                 limited = True
         self._last = ev.q
-        if self._plan is not None and ev.pe <= PRIORITY_POS and not limited:
-            self._plan, self._plan_done = None, True  # met with slack: frame by frame from here
         if ev.done and not limited:  # met and settled: the pose weight cannot pull it off now
             self._recovering = False
-        if not self._recovering:
-            self._plan, self._plan_done = None, False
         if not limited:  # slack in every joint: the pose weight can have the orientation back
             self._priority = False
         return self._result(ev, iters, velocity_limited=limited and not self._converged(ev))
