@@ -64,6 +64,8 @@ def policy_settings(name: str, policy_kw: dict | None = None, train_kw: dict | N
 
     kind, pol, train = VARIANT_POLICIES.get(name, (name, {}, {}))
     return PolicyConfig.for_kind(kind, **{**pol, **(policy_kw or {})}), TrainConfig(**{**train, **(train_kw or {})})
+
+
 SEEDS = (0, 1, 2)
 N_DEMOS = 25
 CURVE = (5, 10, 25, 50)

@@ -26,6 +26,7 @@ from one run hold better.
 Goal on a 2-core machine: 16 sessions, 0 skipped, p99 <= 20 ms, memory flat.
 
     .venv/bin/python bench/live_load.py [--sessions 16] [--seconds 20] [--sweep 4,8,12,16,20,24] [--baseline-src DIR]
+    .venv/bin/python bench/live_load.py --probe-only --seconds 600   # the machine's own stalls, nothing else running
 """
 
 from __future__ import annotations
@@ -667,6 +668,21 @@ def holds(r: dict) -> bool:
     return r["skipped"] == 0 and r["dropped"] == 0 and r["errors"] == 0 and r["p99"] <= TARGET_P99_MS
 
 
+def probe_only(seconds: float) -> None:
+    """The machine's own stalls, with nothing of ardemo running: the probe alone for ``seconds``.
+    A stall longer than the page's window (``MAX_IN_FLIGHT`` frames at 60 Hz) skips a frame of
+    any server, so this is the floor under the 10-minute goal on this machine."""
+    probe = start_probe()
+    t0 = time.time()
+    time.sleep(seconds)
+    stalls = stop_probe(probe, t0, t0 + seconds)
+    window_ms = 1e3 * MAX_IN_FLIGHT / 60.0
+    longer = [ms for _, ms in stalls if ms > window_ms]
+    worst = ", ".join(f"t={at:.1f} s {ms:.0f} ms" for at, ms in sorted(stalls, key=lambda x: -x[1])[:8])
+    print(f"probe alone for {seconds:g} s: {len(stalls)} stalls over {PROBE_MS:g} ms, {len(longer)} over {window_ms:.0f} ms "
+          f"(the page's {MAX_IN_FLIGHT} unanswered frames at 60 Hz); worst: {worst or 'none'}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sessions", type=int, default=16)
@@ -678,7 +694,11 @@ def main() -> None:
     ap.add_argument("--max-in-flight", type=int, default=MAX_IN_FLIGHT, help="frames a client leaves unanswered before it skips one (the page: 3)")
     ap.add_argument("--switch-interval", type=float, default=0.0, help="sys.setswitchinterval of the server process (s); 0 = Python's default")
     ap.add_argument("--baseline-src", type=str, default="", help="source tree of a baseline server (its src/ goes first on PYTHONPATH); ratios are printed")
+    ap.add_argument("--probe-only", action="store_true", help="run only the sleeping probe for --seconds (no server, no load): how often this machine stalls by itself")
     args = ap.parse_args()
+    if args.probe_only:
+        probe_only(args.seconds)
+        return
     counts = [int(x) for x in args.sweep.split(",") if x.strip()] or [args.sessions]
     console = Console(width=200)
     cols = ("sessions", "offered", "skipped", "unanswered", "p50 ms", "p99 ms", "max ms", "server CPU %", "CPU ms/frame", "client CPU %", "RSS growth MiB", "CPU stall %")
