@@ -107,7 +107,7 @@ def test_quickstart_runs_the_whole_pipeline(tmp_path):
     assert {row.parent for row in processed.catalog()} == set(raw.ids())
     assert (out / "demonstrations.png").stat().st_size > 50_000
     assert "replay as delta joints" in r.stdout and str(out / "demonstrations.png") in r.stdout.replace("\n", "")
-    assert "BC (bc-chunk) trained on the processed demonstrations" in r.stdout and (out / "bc-run" / "config.json").exists()
+    assert "BC (bc-gmm) trained on the processed demonstrations" in r.stdout and (out / "bc-run" / "config.json").exists()
     # a second run reuses the folder; a folder that is not a dataset is never deleted
     (out / "raw" / "dataset.json").write_text("{}")
     text = assert_one_sentence_error(ardemo("quickstart", "--out", out, "--n", "1", "--no-video"))

@@ -122,13 +122,14 @@ def info(
 @app.command()
 def quickstart(
     out: Path = typer.Option(Path("quickstart-out"), "--out", help="output folder"),
-    n: int = typer.Option(3, "--n", help="demonstrations per task"),
+    n: Optional[int] = typer.Option(None, "--n", help="demonstrations per task [default: 10, quickstart.QUICK_DEMOS]"),
     seed: int = typer.Option(0, "--seed"),
     no_video: bool = typer.Option(False, "--no-video", help="skip rendering the videos"),
 ) -> None:
     """The embedded default: synthesize, record, process, replay in both judges, plot, render videos."""
-    from .quickstart import run_quickstart
+    from .quickstart import QUICK_DEMOS, run_quickstart
 
+    n = QUICK_DEMOS if n is None else n
     if n <= 0:
         raise typer.BadParameter("must be a positive number of demonstrations.", param_hint="--n")
     with progress_bar() as bar:

@@ -3,8 +3,8 @@
 synthesize (the synthetic AR demonstrator, through the live CaptureSession) -> record -> process
 (Algorithm 1 key points + key-preserving downsampling) -> replay raw and processed episodes in our
 joint-driven MuJoCo Fetch and in the stock gymnasium-robotics envs -> the trajectory figure and
-one video per task -> a short BC run (bc-chunk) on the processed demonstrations and its closed-loop
-success. Every file written is named in the report.
+one video per task -> a short BC run (bc-gmm, :data:`QUICK_POLICY`) on the processed demonstrations and
+its closed-loop success. Every file written is named in the report.
 """
 
 from __future__ import annotations
@@ -24,6 +24,10 @@ from .processing import process_dataset
 from .sim import replay_dataset, summarize
 from .tasks import TASK_NAMES
 from .viz import plot_dataset
+
+QUICK_DEMOS = 10
+"""Demonstrations per task the quickstart synthesizes (``--n``): enough for its bc-gmm run to
+learn reach3 (10 demonstrations: ~90 %), few enough for about 3 minutes in all."""
 
 
 @dataclass
@@ -107,7 +111,7 @@ def _fresh_dataset(path: Path, name: str) -> Dataset:
     return Dataset.create(path, name=name)
 
 
-def run_quickstart(out: Path, n: int = 3, seed: int = 0, bar: Progress | None = None, videos: bool = True, learn: bool = True) -> QuickstartReport:
+def run_quickstart(out: Path, n: int = QUICK_DEMOS, seed: int = 0, bar: Progress | None = None, videos: bool = True, learn: bool = True) -> QuickstartReport:
     """Run the whole embedded default into ``out`` (its ``raw``/``processed`` datasets are remade);
     ``learn``: end with a short BC run on the processed demonstrations (needs the learn extra)."""
     out = Path(out)
@@ -163,10 +167,13 @@ def run_quickstart(out: Path, n: int = 3, seed: int = 0, bar: Progress | None = 
 
 QUICK_BC_EPISODES = 10
 """Closed-loop evaluation episodes per task of the quickstart's BC run."""
+QUICK_POLICY = "bc-gmm"
+"""The quickstart's policy: bc-gmm (grip-point targets, relative inputs) is the one that learns
+from a few demonstrations (docs/learning.md: reach3 ~90 % from 10)."""
 
 
 def _quick_bc(processed: Dataset, run: Path, report: QuickstartReport, step, seed: int = 0) -> None:
-    """A short BC run on the processed demonstrations: bc-chunk per task, then its success on
+    """A short BC run on the processed demonstrations: :data:`QUICK_POLICY` per task, then its success on
     fresh scenes (skipped with a note when torch, the learn extra, is missing)."""
     from .learn import MissingExtraError
     from .learn.evaluate import evaluate, success_rate
@@ -182,12 +189,12 @@ def _quick_bc(processed: Dataset, run: Path, report: QuickstartReport, step, see
                 jobs[task] = step(f"BC: train {task}", total)
             jobs[task]()
 
-        result = train_run(processed.path, run, PolicyConfig.for_kind("bc-chunk"), TrainConfig(epochs=100, seed=seed),
+        result = train_run(processed.path, run, PolicyConfig.for_kind(QUICK_POLICY), TrainConfig(epochs=100, seed=seed),
                            progress=epoch, build_progress=advance)
     except MissingExtraError as exc:
         report.lines.append(f"skipped the BC run: {exc}")
         return
-    table = Table(title=f"BC (bc-chunk) trained on the processed demonstrations, closed loop on {QUICK_BC_EPISODES} fresh scenes per task")
+    table = Table(title=f"BC ({QUICK_POLICY}) trained on the processed demonstrations, closed loop on {QUICK_BC_EPISODES} fresh scenes per task")
     for col in ("task", "demos", "train s", "success", "mean final distance mm"):
         table.add_column(col, justify="left" if col == "task" else "right")
     for r in result.tasks:
