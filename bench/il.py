@@ -86,7 +86,8 @@ def check_push_style(out: Path, push_style: str) -> None:
 
 
 def prepare_datasets(out: Path, n_max: int, tasks=TASKS, push_style: str = "faces") -> None:
-    """Raw demonstrations (``n_max`` per task) and the processed variants, created once."""
+    """Raw demonstrations (``n_max`` per task) and the processed variants; what exists is kept,
+    what is missing (more demonstrations, another task) is synthesized and processed."""
     from ardemo.demonstrator.record import synthesize_dataset
     from ardemo.dataset import Dataset
     from ardemo.processing import process_dataset
@@ -103,8 +104,11 @@ def prepare_datasets(out: Path, n_max: int, tasks=TASKS, push_style: str = "face
             with open(_order_file(out, task), "a") as f:
                 f.writelines(i + "\n" for i in ids)
     for m in VARIANTS[1:]:
-        if not (out / m).exists():
-            process_dataset(raw, Dataset.create(out / m), m)
+        dst = Dataset.open_or_create(out / m)
+        done = {r.parent for r in dst.catalog()}
+        todo = [i for i in raw.ids() if i not in done]  # demonstrations synthesized since the variant was made
+        if todo:
+            process_dataset(raw, dst, m, ids=todo)
 
 
 def _order_file(out: Path, task: str) -> Path:
