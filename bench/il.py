@@ -20,6 +20,13 @@ time per policy. Plots: ``docs/img/il_variants.png``, ``docs/img/il_curve.png`` 
 leg along the block->goal line) instead of the default face-on legs; use its own ``--out`` (the
 folder remembers its style and refuses the other). The evaluation scenes do not depend on the
 style. ``--tasks push --eval-episodes 30`` narrows a run while choosing settings.
+
+``--re-aim`` records the push demonstrations with the closed-loop demonstrator
+(``ardemo.demonstrator.reaim``: it watches the block in a replay of what it has recorded and
+re-aims after every leg) and ``--perturb P`` makes the first leg of a fraction P of them
+deliberately imprecise (DART-style); the same 25 scenes and seeds. The folder remembers this too
+(use its own ``--out``); each demonstration's legs, corrections and residuals go to
+``OUT/reaim-push.jsonl``.
 """
 
 from __future__ import annotations
@@ -74,8 +81,15 @@ EVAL_SEED = 1000
 VARIANTS_BY_PRIORITY = ("paper", "raw", "every-k", "awe")
 
 
+def demonstrator_style(push_style: str, re_aim: bool, perturb: float) -> str:
+    """The name a folder's push demonstrations are remembered by: the plan style, plus
+    ``+re-aim-pP`` for the closed-loop demonstrator with perturbed fraction P."""
+    return push_style + (f"+re-aim-p{perturb:g}" if re_aim else "")
+
+
 def check_push_style(out: Path, push_style: str) -> None:
-    """Remember the folder's push style on first use; SystemExit if it was built with another."""
+    """Remember the folder's push style (:func:`demonstrator_style`) on first use; SystemExit if
+    it was built with another."""
     marker = out / "push_style"
     if marker.exists() and marker.read_text().strip() != push_style:
         raise SystemExit(f"{out} holds {marker.read_text().strip()!r} push demonstrations; use another --out for {push_style!r}.")
@@ -85,12 +99,14 @@ def check_push_style(out: Path, push_style: str) -> None:
     marker.write_text(push_style + "\n")
 
 
-def prepare_datasets(out: Path, n_max: int, tasks=TASKS, push_style: str = "faces") -> None:
+def prepare_datasets(out: Path, n_max: int, tasks=TASKS, push_style: str = "faces", reaim=None) -> None:
     """Raw demonstrations (``n_max`` per task) and the processed variants; what exists is kept,
-    what is missing (more demonstrations, another task) is synthesized and processed."""
+    what is missing (more demonstrations, another task) is synthesized and processed. ``reaim``:
+    a ``ReaimConfig`` for the closed-loop push demonstrator (push only)."""
     from ardemo.demonstrator.record import synthesize_dataset
     from ardemo.dataset import Dataset
     from ardemo.processing import process_dataset
+    from ardemo.sim.observe import BlockObserver
     from ardemo.tasks import PushTask
 
     raw = Dataset.open_or_create(out / "raw")
@@ -100,7 +116,18 @@ def prepare_datasets(out: Path, n_max: int, tasks=TASKS, push_style: str = "face
             _order_file(out, task).write_text("".join(i + "\n" for i in source_ids(out, task, have)))
         if have < n_max:
             demonstrator_task = PushTask(push_style=push_style) if task == "push" else task
-            ids = synthesize_dataset(raw, demonstrator_task, n_max - have, seed=0, start_index=have)
+            closed_loop = reaim is not None and task == "push"
+            log = open(out / f"reaim-{task}.jsonl", "a") if closed_loop else None
+
+            def note(result, log=log) -> None:
+                log.write(json.dumps({"scene": result.demo.scene["block_pos"].tolist(), **result.summary()}) + "\n")
+                log.flush()
+
+            with BlockObserver() as observer:
+                ids = synthesize_dataset(raw, demonstrator_task, n_max - have, seed=0, start_index=have, reaim=reaim if closed_loop else None,
+                                         observe=observer if closed_loop else None, on_reaim=note if closed_loop else None)
+            if log is not None:
+                log.close()
             with open(_order_file(out, task), "a") as f:
                 f.writelines(i + "\n" for i in ids)
     for m in VARIANTS[1:]:
@@ -388,6 +415,8 @@ def main() -> None:
     ap.add_argument("--plots", type=Path, default=Path(__file__).resolve().parents[1] / "docs" / "img")
     ap.add_argument("--markdown", type=Path, default=None, help="also write the tables as Markdown here")
     ap.add_argument("--push-style", choices=("faces", "line"), default="faces", help="the push demonstrator's plan (see PushTask)")
+    ap.add_argument("--re-aim", action="store_true", help="push: the closed-loop (re-aiming) demonstrator")
+    ap.add_argument("--perturb", type=float, default=0.0, help="with --re-aim: fraction of push demonstrations whose first leg is perturbed")
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma list of tasks to prepare and run")
     ap.add_argument("--eval-episodes", type=int, default=EVAL_EPISODES, help="evaluation scenes per policy (the first N of the 50)")
     args = ap.parse_args()
@@ -396,9 +425,16 @@ def main() -> None:
     if set(tasks) - set(TASKS):
         ap.error(f"unknown tasks {', '.join(sorted(set(tasks) - set(TASKS)))}; choose from {', '.join(TASKS)}.")
     if not args.report_only:
-        check_push_style(out, args.push_style)
+        if args.perturb and not args.re_aim:
+            ap.error("--perturb needs --re-aim (the open-loop demonstrator would not correct it).")
+        check_push_style(out, demonstrator_style(args.push_style, args.re_aim, args.perturb))
+        reaim = None
+        if args.re_aim:
+            from ardemo.demonstrator import Perturbation, ReaimConfig
+
+            reaim = ReaimConfig(perturbation=Perturbation(fraction=args.perturb))
         t0 = time.perf_counter()
-        prepare_datasets(out, max(CURVE), tasks, args.push_style)
+        prepare_datasets(out, max(CURVE), tasks, args.push_style, reaim)
         for task in tasks:  # the curve's biggest set first: the smaller ones are its prefixes
             learning_data(out, "paper", task, max(CURVE))
         for v in VARIANTS:

@@ -16,9 +16,11 @@ from ..dataset import Dataset, Episode
 from ..errors import ArdemoError
 from ..hands.calibration import Calibration
 from ..robot.ik import FetchIK
-from ..tasks import Task
+from ..tasks import Task, get_task
 from .config import DemonstratorConfig
-from .synth import sample_and_synthesize
+from .errors import DemonstratorError
+from .reaim import Observe, ReaimConfig, ReaimResult, synthesize_reaiming
+from .synth import SyntheticDemo, sample_and_synthesize, scene_stream
 
 
 def episode_seed(task: str, seed: int, index: int) -> int:
@@ -28,21 +30,17 @@ def episode_seed(task: str, seed: int, index: int) -> int:
     return int(np.random.SeedSequence([seed, task_salt, index]).generate_state(1)[0])
 
 
-def record_synthetic_episode(
-    task: str | Task,
-    seed: int,
-    config: DemonstratorConfig | None = None,
+def record_demo(
+    demo: SyntheticDemo,
     dataset: Dataset | None = None,
     operator: str = "synthetic",
     ik: FetchIK | None = None,
 ) -> Episode | str:
-    """Synthesize one demonstration and record it through a CaptureSession.
+    """Record one synthesized demonstration through a CaptureSession (the live path).
 
     Returns the episode id when ``dataset`` is given (the episode is on disk), else the Episode.
-    The ground truth (noise-free EE path, key events) is stored in ``/truth``. ``task``: a name
-    or a configured Task (e.g. ``PushTask(push_style="line")``); the episode records its name.
+    The ground truth (noise-free EE path, key events) is stored in ``/truth``.
     """
-    demo = sample_and_synthesize(task, seed, config or DemonstratorConfig())
     session = CaptureSession(
         task=demo.task,
         source="synthetic",
@@ -69,6 +67,52 @@ def record_synthetic_episode(
     return session.last_episode
 
 
+def record_synthetic_episode(
+    task: str | Task,
+    seed: int,
+    config: DemonstratorConfig | None = None,
+    dataset: Dataset | None = None,
+    operator: str = "synthetic",
+    ik: FetchIK | None = None,
+    reaim: ReaimConfig | None = None,
+    observe: Observe | None = None,
+    on_reaim: Callable[[ReaimResult], object] | None = None,
+) -> Episode | str:
+    """Synthesize one demonstration and record it through a CaptureSession.
+
+    Returns the episode id when ``dataset`` is given (the episode is on disk), else the Episode.
+    The ground truth (noise-free EE path, key events) is stored in ``/truth``. ``task``: a name
+    or a configured Task (e.g. ``PushTask(push_style="line")``); the episode records its name.
+
+    ``reaim`` (push only, opt-in): the closed-loop demonstrator of :mod:`.reaim`, which watches
+    the block through ``observe`` (e.g. ``ardemo.sim.observe.BlockObserver()``) and re-aims after
+    every leg; ``on_reaim`` receives its :class:`~.reaim.ReaimResult`. Without ``reaim`` the
+    frames are exactly the open-loop demonstrator's.
+    """
+    cfg = config or DemonstratorConfig()
+    if reaim is None:
+        return record_demo(sample_and_synthesize(task, seed, cfg), dataset, operator, ik)
+    if observe is None:
+        raise DemonstratorError("The re-aiming demonstrator needs an observer of the block (e.g. ardemo.sim.observe.BlockObserver).")
+    task_obj = get_task(task) if isinstance(task, str) else task
+    ik = ik or FetchIK()
+
+    def in_memory(demo: SyntheticDemo) -> Episode:
+        ik.reset()
+        ep = record_demo(demo, None, operator, ik)
+        assert isinstance(ep, Episode)
+        return ep
+
+    scene = task_obj.sample_scene(scene_stream(seed))
+    result = synthesize_reaiming(task_obj, scene, seed, observe, in_memory, cfg, reaim)
+    if on_reaim is not None:
+        on_reaim(result)
+    if dataset is None:
+        return result.episode
+    ik.reset()
+    return record_demo(result.demo, dataset, operator, ik)
+
+
 def synthesize_dataset(
     dataset: Dataset,
     task: str | Task,
@@ -78,13 +122,17 @@ def synthesize_dataset(
     start_index: int = 0,
     progress: Callable[[int], None] | None = None,
     on_take: Callable[[str], object] | None = None,
+    reaim: ReaimConfig | None = None,
+    observe: Observe | None = None,
+    on_reaim: Callable[[ReaimResult], object] | None = None,
 ) -> list[str]:
     """Record ``n`` synthetic episodes of ``task`` into ``dataset``; returns their ids.
 
     ``progress`` is called with 1 after each episode (for a progress bar). ``on_take`` is called
     with each episode id once its take has ended (e.g. the review room's quality assessment,
     which capture may not import: it replays in sim). ``task``: a name or a configured Task
-    (episode seeds derive from its name either way).
+    (episode seeds derive from its name either way). ``reaim`` / ``observe`` / ``on_reaim``:
+    the closed-loop push demonstrator (see :func:`record_synthetic_episode`).
     """
     if n <= 0:
         raise ArdemoError(f"the number of episodes must be positive, got {n}.")
@@ -92,7 +140,7 @@ def synthesize_dataset(
     name = task if isinstance(task, str) else task.name
     ids = []
     for i in range(start_index, start_index + n):
-        ids.append(record_synthetic_episode(task, episode_seed(name, seed, i), config, dataset=dataset, ik=ik))
+        ids.append(record_synthetic_episode(task, episode_seed(name, seed, i), config, dataset=dataset, ik=ik, reaim=reaim, observe=observe, on_reaim=on_reaim))
         ik.reset()
         if on_take is not None:
             on_take(ids[-1])

@@ -168,17 +168,21 @@ class SyntheticDemo:
         return np.array([f.pinch_distance for f in self.frames])
 
 
-def synthesize(task: str | Task, scene: dict, config: DemonstratorConfig | None = None, seed: int = 0) -> SyntheticDemo:
+def synthesize(
+    task: str | Task, scene: dict, config: DemonstratorConfig | None = None, seed: int = 0, plan: list[Keyframe] | None = None
+) -> SyntheticDemo:
     """Synthesize one demonstration of ``task`` in ``scene`` (base frame, schema keys).
 
     Deterministic: the same (task, scene, config, seed) gives identical frames. Each noise term
     and the motion draw from their own random stream, so toggling a term leaves the rest as is.
-    Raises TaskError for an unknown task or an invalid scene.
+    ``plan``: the keyframes to follow instead of ``task.plan(scene)`` (the re-aiming push
+    demonstrator, :mod:`.reaim`, passes the legs it chose after watching the block). Raises
+    TaskError for an unknown task or an invalid scene.
     """
     cfg = config if config is not None else DemonstratorConfig()
     task_obj = get_task(task) if isinstance(task, str) else task
     scene = task_obj.validate_scene(scene)
-    plan = task_obj.plan(scene)
+    plan = task_obj.plan(scene) if plan is None else list(plan)
     rng = _streams(seed)
 
     min_durations = task_obj.min_segment_durations(plan, cfg.robot_speed_fraction) if cfg.adapt_to_robot else None
@@ -258,9 +262,14 @@ def synthesize(task: str | Task, scene: dict, config: DemonstratorConfig | None 
     )
 
 
+def scene_stream(seed: int) -> np.random.Generator:
+    """The generator a demonstration of episode seed ``seed`` draws its scene from."""
+    return _streams(seed)["scene"]
+
+
 def sample_and_synthesize(task: str | Task, seed: int = 0, config: DemonstratorConfig | None = None) -> SyntheticDemo:
     """Sample a scene of ``task`` from ``seed`` (its own stream) and synthesize a demonstration in
     it with the same seed. Deterministic in (task, seed, config)."""
     task_obj = get_task(task) if isinstance(task, str) else task
-    scene = task_obj.sample_scene(_streams(seed)["scene"])
+    scene = task_obj.sample_scene(scene_stream(seed))
     return synthesize(task_obj, scene, config, seed)
