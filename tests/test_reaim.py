@@ -105,3 +105,24 @@ def test_reaim_refuses_what_it_cannot_do(observer):
         record_synthetic_episode("push", 1, reaim=ReaimConfig())
     with pytest.raises(DemonstratorError, match=r"\[0, 1\]"):
         Perturbation(fraction=1.5)
+
+
+def test_cli_synth_re_aim(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    def run(*args):
+        env = {**os.environ, "COLUMNS": "250"}  # the error box must not wrap the sentence
+        return subprocess.run([sys.executable, "-m", "ardemo", "synth", *map(str, args)], capture_output=True, text=True, timeout=600, env=env)
+
+    out = tmp_path / "ds"
+    r = run("--task", "push", "--n", 1, "--out", out, "--re-aim", "--perturb", 1)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "recorded 1 push episodes" in r.stdout and "re-aiming push demonstrator" in r.stdout
+    assert len(list((out / "episodes").glob("*.h5"))) == 1
+    bad = run("--task", "reach3", "--n", 1, "--out", tmp_path / "r", "--re-aim")
+    assert bad.returncode != 0 and "face-on legs only" in bad.stdout + bad.stderr
+    bad = run("--task", "push", "--n", 1, "--out", tmp_path / "p", "--perturb", 0.5)
+    assert bad.returncode != 0 and "needs --re-aim" in bad.stdout + bad.stderr
+    assert not (tmp_path / "r").exists() and not (tmp_path / "p").exists()

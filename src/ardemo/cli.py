@@ -66,6 +66,8 @@ def synth(
     seed: int = typer.Option(0, "--seed", help="run seed; episode seeds derive from it"),
     no_noise: bool = typer.Option(False, "--no-noise", help="turn every tracking/tremor/calibration noise term off"),
     push_style: Optional[str] = typer.Option(None, "--push-style", help="push only: faces (default: one or two face-on legs) or line (one leg along the block->goal line)"),
+    re_aim: bool = typer.Option(False, "--re-aim", help="push only: watch the block (sim replay) after every leg and re-aim, as a person does (docs/learning.md)"),
+    perturb: float = typer.Option(0.0, "--perturb", help="with --re-aim: fraction of demonstrations whose first leg is deliberately imprecise (DART-style)"),
 ) -> None:
     """Synthesize demonstrations with the synthetic AR demonstrator, recorded through the live pipeline."""
     from .demonstrator import synthesize_dataset
@@ -79,6 +81,12 @@ def synth(
     if push_style is not None and push_style not in PUSH_STYLES:
         raise typer.BadParameter(f"unknown push style {push_style!r}; choose one of {', '.join(PUSH_STYLES)}.", param_hint="--push-style")
     demonstrator_task = PushTask(push_style=push_style) if push_style else task
+    if re_aim and (task != "push" or push_style == "line"):
+        raise typer.BadParameter("re-aiming applies to the push task with face-on legs only.", param_hint="--re-aim")
+    if perturb and not re_aim:
+        raise typer.BadParameter("needs --re-aim (the open-loop demonstrator would not correct it).", param_hint="--perturb")
+    if not 0.0 <= perturb <= 1.0:
+        raise typer.BadParameter("must be a fraction between 0 and 1.", param_hint="--perturb")
     if n <= 0:
         raise typer.BadParameter("must be a positive number of demonstrations.", param_hint="--n")
     ds = Dataset.open_or_create(out)
@@ -86,13 +94,30 @@ def synth(
     config = DemonstratorConfig(noise=not no_noise) if no_noise else DemonstratorConfig()
     from .review import QualityAssessor, assess_take, load_rules
 
+    from contextlib import ExitStack
+
     rules = load_rules(ds.path)
-    with progress_bar() as bar, QualityAssessor() as qa:
+    closed_loop = []
+    with progress_bar() as bar, QualityAssessor() as qa, ExitStack() as stack:
         job = bar.add_task(f"synth {task}", total=n)
         takes = []
+        loop = {}
+        if re_aim:
+            from .demonstrator import Perturbation, ReaimConfig
+            from .sim.observe import BlockObserver
+
+            loop = {"reaim": ReaimConfig(perturbation=Perturbation(fraction=perturb)), "observe": stack.enter_context(BlockObserver()), "on_reaim": closed_loop.append}
         ids = synthesize_dataset(ds, demonstrator_task, n, seed=seed, config=config, start_index=start, progress=lambda k: bar.advance(job, k),
-                                 on_take=lambda eid: takes.append(assess_take(ds, eid, qa, rules)))
+                                 on_take=lambda eid: takes.append(assess_take(ds, eid, qa, rules)), **loop)
     console.print(f"recorded {len(ids)} {task} episodes into {ds.path}")
+    if closed_loop:
+        tol = loop["reaim"].tolerance_m
+        table = Table(title="re-aiming push demonstrator (block watched in the judge's replay)")
+        for col in ("demonstrations", "first leg perturbed", "with a corrective leg", "legs (all)", f"block ends within {100 * tol:.0f} cm"):
+            table.add_column(col, justify="right")
+        table.add_row(str(len(closed_loop)), str(sum(r.perturbed for r in closed_loop)), str(sum(r.extra_legs > 0 for r in closed_loop)),
+                      str(sum(len(r.legs) for r in closed_loop)), str(sum(r.final_distance <= tol for r in closed_loop)))
+        console.print(table)
     auto = [t for t in takes if t.auto_rejected]
     if auto:
         console.print(f"the quality rules rejected {len(auto)}: " + "; ".join(f"{t.episode} ({t.verdict_reason})" for t in auto))
