@@ -81,10 +81,13 @@ EVAL_SEED = 1000
 VARIANTS_BY_PRIORITY = ("paper", "raw", "every-k", "awe")
 
 
-def demonstrator_style(push_style: str, re_aim: bool, perturb: float) -> str:
+def demonstrator_style(push_style: str, re_aim: bool, perturb: float, watch: str = "raw", perturb_legs: int = 1) -> str:
     """The name a folder's push demonstrations are remembered by: the plan style, plus
-    ``+re-aim-pP`` for the closed-loop demonstrator with perturbed fraction P."""
-    return push_style + (f"+re-aim-p{perturb:g}" if re_aim else "")
+    ``+re-aim-pP`` for the closed-loop demonstrator with perturbed fraction P (``-legsN`` when
+    the first N legs are perturbed, ``-watch-paper`` when it watched the processed replay)."""
+    if not re_aim:
+        return push_style
+    return push_style + f"+re-aim-p{perturb:g}" + (f"-legs{perturb_legs}" if perturb_legs != 1 else "") + ("" if watch == "raw" else f"-watch-{watch}")
 
 
 def check_push_style(out: Path, push_style: str) -> None:
@@ -99,10 +102,12 @@ def check_push_style(out: Path, push_style: str) -> None:
     marker.write_text(push_style + "\n")
 
 
-def prepare_datasets(out: Path, n_max: int, tasks=TASKS, push_style: str = "faces", reaim=None) -> None:
+def prepare_datasets(out: Path, n_max: int, tasks=TASKS, push_style: str = "faces", reaim=None, watch: str = "raw") -> None:
     """Raw demonstrations (``n_max`` per task) and the processed variants; what exists is kept,
     what is missing (more demonstrations, another task) is synthesized and processed. ``reaim``:
-    a ``ReaimConfig`` for the closed-loop push demonstrator (push only)."""
+    a ``ReaimConfig`` for the closed-loop push demonstrator (push only); ``watch``: what it
+    watches, the replay of the ``raw`` recording (a person watching the robot) or of its
+    ``paper``-processed version (what the learner will be given)."""
     from ardemo.demonstrator.record import synthesize_dataset
     from ardemo.dataset import Dataset
     from ardemo.processing import process_dataset
@@ -124,8 +129,13 @@ def prepare_datasets(out: Path, n_max: int, tasks=TASKS, push_style: str = "face
                 log.flush()
 
             with BlockObserver() as observer:
+                from ardemo.processing.methods import process_episode
+
+                def watched(ep, times, observer=observer):
+                    return observer(ep if watch == "raw" else process_episode(ep, watch), times)
+
                 ids = synthesize_dataset(raw, demonstrator_task, n_max - have, seed=0, start_index=have, reaim=reaim if closed_loop else None,
-                                         observe=observer if closed_loop else None, on_reaim=note if closed_loop else None)
+                                         observe=watched if closed_loop else None, on_reaim=note if closed_loop else None)
             if log is not None:
                 log.close()
             with open(_order_file(out, task), "a") as f:
@@ -417,6 +427,8 @@ def main() -> None:
     ap.add_argument("--push-style", choices=("faces", "line"), default="faces", help="the push demonstrator's plan (see PushTask)")
     ap.add_argument("--re-aim", action="store_true", help="push: the closed-loop (re-aiming) demonstrator")
     ap.add_argument("--perturb", type=float, default=0.0, help="with --re-aim: fraction of push demonstrations whose first leg is perturbed")
+    ap.add_argument("--perturb-legs", type=int, default=1, help="with --perturb: perturb each of the first N legs (re-aimed ones too), not only the first")
+    ap.add_argument("--watch", choices=("raw", "paper"), default="raw", help="with --re-aim: replay the raw recording or its paper-processed version to see the block")
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma list of tasks to prepare and run")
     ap.add_argument("--eval-episodes", type=int, default=EVAL_EPISODES, help="evaluation scenes per policy (the first N of the 50)")
     args = ap.parse_args()
@@ -427,14 +439,16 @@ def main() -> None:
     if not args.report_only:
         if args.perturb and not args.re_aim:
             ap.error("--perturb needs --re-aim (the open-loop demonstrator would not correct it).")
-        check_push_style(out, demonstrator_style(args.push_style, args.re_aim, args.perturb))
+        if args.watch != "raw" and not args.re_aim:
+            ap.error("--watch needs --re-aim.")
+        check_push_style(out, demonstrator_style(args.push_style, args.re_aim, args.perturb, args.watch, args.perturb_legs))
         reaim = None
         if args.re_aim:
             from ardemo.demonstrator import Perturbation, ReaimConfig
 
-            reaim = ReaimConfig(perturbation=Perturbation(fraction=args.perturb))
+            reaim = ReaimConfig(perturbation=Perturbation(fraction=args.perturb, legs=args.perturb_legs))
         t0 = time.perf_counter()
-        prepare_datasets(out, max(CURVE), tasks, args.push_style, reaim)
+        prepare_datasets(out, max(CURVE), tasks, args.push_style, reaim, args.watch)
         for task in tasks:  # the curve's biggest set first: the smaller ones are its prefixes
             learning_data(out, "paper", task, max(CURVE))
         for v in VARIANTS:

@@ -94,6 +94,8 @@ def test_face_legs_follow_a_turned_block_and_perturbation_is_seeded():
     assert 10 <= len(hit) <= 30
     assert all(0.01 <= abs(lat) <= 0.025 and -0.05 <= stop <= 0.03 for lat, stop in hit)
     assert Perturbation(fraction=0.0).draw(SEED) == (0.0, 0.0)
+    three = Perturbation(fraction=0.5, legs=3).draws(SEED)
+    assert len(three) == 3 and three[0] == p.draw(SEED)  # more perturbed legs leave the first one's draw as it was
 
 
 def test_reaim_refuses_what_it_cannot_do(observer):

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -69,11 +69,14 @@ class Perturbation:
     side) so the paddle meets the block off-centre and turns it, and its stop point moves along the
     push by ``U(stop_range_m)`` (negative: short of the target, positive: past it). Both in m.
     ``fraction = 0`` perturbs nothing (re-aiming then corrects only the person's own errors).
+    ``legs`` > 1: each of the first ``legs`` legs (re-aimed ones included) is perturbed the same
+    way, each with its own draw (hit or not with probability ``fraction``) from the same stream.
     """
 
     fraction: float = 0.0
     lateral_range_m: tuple[float, float] = (0.01, 0.025)
     stop_range_m: tuple[float, float] = (-0.05, 0.03)
+    legs: int = 1
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.fraction) and 0.0 <= self.fraction <= 1.0):
@@ -84,14 +87,22 @@ class Perturbation:
                 raise DemonstratorError(f"{name} must be a (low, high) pair with low <= high, got {getattr(self, name)}.")
         if self.lateral_range_m[0] < 0.0:
             raise DemonstratorError("lateral_range_m are magnitudes (m) and must be >= 0.")
+        if self.legs < 1:
+            raise DemonstratorError(f"At least the first leg is perturbable (legs >= 1), got {self.legs}.")
+
+    def draws(self, seed: int) -> list[tuple[float, float]]:
+        """(lateral m, stop m) of each of the first :attr:`legs` legs of the demonstration of
+        episode seed ``seed``; (0, 0) where unperturbed."""
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), PERTURB_SALT]))
+        out = []
+        for _ in range(self.legs):
+            hit, side, lat, stop = rng.uniform(), rng.uniform(), rng.uniform(*self.lateral_range_m), rng.uniform(*self.stop_range_m)
+            out.append((0.0, 0.0) if hit >= self.fraction else (float(lat if side < 0.5 else -lat), float(stop)))
+        return out
 
     def draw(self, seed: int) -> tuple[float, float]:
-        """(lateral m, stop m) for the demonstration of episode seed ``seed``; (0, 0) unperturbed."""
-        rng = np.random.default_rng(np.random.SeedSequence([int(seed), PERTURB_SALT]))
-        hit, side, lat, stop = rng.uniform(), rng.uniform(), rng.uniform(*self.lateral_range_m), rng.uniform(*self.stop_range_m)
-        if hit >= self.fraction:
-            return 0.0, 0.0
-        return float(lat if side < 0.5 else -lat), float(stop)
+        """(lateral m, stop m) of the first leg (see :meth:`draws`)."""
+        return self.draws(seed)[0]
 
 
 @dataclass(frozen=True)
@@ -107,7 +118,7 @@ class ReaimConfig:
         replan_tol_m: a leg is planned again when the block it was planned from and the block the
             replay shows at its start differ by more than this (xy).
         max_rounds: synthesize-record-replay rounds at most (each costs one replay).
-        perturbation: the DART-style error of the first leg.
+        perturbation: the DART-style error of the first leg (or legs).
     """
 
     tolerance_m: float = 0.02
@@ -258,7 +269,12 @@ class ReaimResult:
 
     @property
     def perturbed(self) -> bool:
-        return self.lateral != 0.0 or self.stop != 0.0
+        """Some leg was perturbed on purpose."""
+        return self.perturbed_legs > 0
+
+    @property
+    def perturbed_legs(self) -> int:
+        return sum(leg.lateral != 0.0 or leg.stop != 0.0 for leg in self.legs)
 
     @property
     def extra_legs(self) -> int:
@@ -269,6 +285,7 @@ class ReaimResult:
         """JSON-ready numbers (for logs and benches)."""
         return {
             "legs": len(self.legs), "open_loop_legs": self.open_loop_legs, "extra_legs": self.extra_legs, "perturbed": self.perturbed,
+            "perturbed_legs": self.perturbed_legs,
             "lateral_m": self.lateral, "stop_m": self.stop, "rounds": self.rounds, "residuals_m": [float(r) for r in self.residuals],
             "final_distance_m": self.final_distance, "converged": self.converged,
         }
@@ -306,7 +323,8 @@ def synthesize_reaiming(
     cfg = config or DemonstratorConfig()
     sc = task_obj.validate_scene(scene)
     goal, height = sc["goal_pos"], float(sc["block_pos"][2])
-    lateral, stop = rc.perturbation.draw(seed)
+    errors = rc.perturbation.draws(seed)
+    lateral, stop = errors[0]
     legs = initial_legs(task_obj, sc, lateral, stop)
     n_open = len(legs)
     if (lateral or stop) and not _feasible(task_obj, leg_keyframes(task_obj, legs, height)):
@@ -330,9 +348,9 @@ def synthesize_reaiming(
         final = float(np.linalg.norm(seen[-1][:2] - goal[:2]))
         new: list[Leg] | None = None
         if stale is not None:
-            new = legs[:stale] + _replan(task_obj, legs[:stale], poses[stale - 1], goal, height, rc)
+            new = legs[:stale] + _replan(task_obj, legs[:stale], poses[stale - 1], goal, height, rc, errors)
         elif final > rc.tolerance_m and len(legs) < rc.max_legs and seen[-1][2] > height - BLOCK_HALF:
-            more = _replan(task_obj, legs, poses[-1], goal, height, rc)
+            more = _replan(task_obj, legs, poses[-1], goal, height, rc, errors)
             new = legs + more if more else None
         if new is None or rounds >= rc.max_rounds or _same(new, legs):
             converged = stale is None
@@ -340,11 +358,16 @@ def synthesize_reaiming(
         legs = new
 
 
-def _replan(task: Task, done: list[Leg], pose: tuple[NDArray[np.float64], NDArray[np.float64]], goal: NDArray[np.float64], height: float, rc: ReaimConfig) -> list[Leg]:
+def _replan(
+    task: Task, done: list[Leg], pose: tuple[NDArray[np.float64], NDArray[np.float64]], goal: NDArray[np.float64], height: float,
+    rc: ReaimConfig, errors: Sequence[tuple[float, float]] = (),
+) -> list[Leg]:
     """Face-on legs from the observed block ``pose`` to the goal, as many as the leg budget and
     the table / the arm's reach allow (empty when it is already within the tolerance). The
     longer face first, as planned from the start; where that leg's pre-push pose is out of reach
-    (a turned block near the workspace's edge), the other face first, as a person would."""
+    (a turned block near the workspace's edge), the other face first, as a person would.
+    ``errors``: the perturbation (lateral, stop) of the demonstration's leg k at index k (legs
+    past its end are not perturbed; one whose error is infeasible is pushed without it)."""
     pos, quat = pose
     if float(np.linalg.norm(pos[:2] - goal[:2])) <= rc.tolerance_m:
         return []
@@ -353,6 +376,12 @@ def _replan(task: Task, done: list[Leg], pose: tuple[NDArray[np.float64], NDArra
         plan = face_legs(pos, quat, goal, rc.min_leg_m, order)[: rc.max_legs - len(done)]
         out: list[Leg] = []
         for leg in plan:
+            k = len(done) + len(out)
+            if k < len(errors) and errors[k] != (0.0, 0.0):
+                off = replace(leg, lateral=errors[k][0], stop=errors[k][1])
+                if _feasible(task, leg_keyframes(task, done + out + [off], height)):
+                    out.append(off)
+                    continue
             if not _feasible(task, leg_keyframes(task, done + out + [leg], height)):
                 break
             out.append(leg)
