@@ -195,6 +195,10 @@ class PushTask(_BlockTask):
     25 paper-processed ones succeed, 25 of 25 with ``faces``: the diagonal contact turns the
     block) and teach no better policy (bc-gmm 51 % vs 56 % with 25 demonstrations; docs/learning.md,
     "Line pushes").
+
+    The plan is open-loop (every leg from the initial scene). The synthetic demonstrator's opt-in
+    closed loop (:mod:`ardemo.demonstrator.reaim`) keeps the first leg of :meth:`push_legs` and
+    plans the later ones from the block it sees in a replay, along the block's own faces.
     """
 
     name: ClassVar[str] = "push"
