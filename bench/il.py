@@ -81,13 +81,21 @@ EVAL_SEED = 1000
 VARIANTS_BY_PRIORITY = ("paper", "raw", "every-k", "awe")
 
 
-def demonstrator_style(push_style: str, re_aim: bool, perturb: float, watch: str = "raw", perturb_legs: int = 1) -> str:
+def demonstrator_style(push_style: str, re_aim: bool, perturb: float, watch: str = "raw", perturb_legs: int = 1, ranges: str = "") -> str:
     """The name a folder's push demonstrations are remembered by: the plan style, plus
     ``+re-aim-pP`` for the closed-loop demonstrator with perturbed fraction P (``-legsN`` when
-    the first N legs are perturbed, ``-watch-paper`` when it watched the processed replay)."""
+    the first N legs are perturbed, ``-watch-paper`` when it watched the processed replay,
+    ``-rRANGES`` for other perturbation ranges)."""
     if not re_aim:
         return push_style
-    return push_style + f"+re-aim-p{perturb:g}" + (f"-legs{perturb_legs}" if perturb_legs != 1 else "") + ("" if watch == "raw" else f"-watch-{watch}")
+    return (push_style + f"+re-aim-p{perturb:g}" + (f"-legs{perturb_legs}" if perturb_legs != 1 else "") + ("" if watch == "raw" else f"-watch-{watch}")
+            + (f"-r{ranges}" if ranges else ""))
+
+
+def _pair(text: str) -> tuple[float, float]:
+    """``LO,HI`` (m) -> (LO, HI)."""
+    lo, hi = (float(x) for x in text.split(","))
+    return lo, hi
 
 
 def check_push_style(out: Path, push_style: str) -> None:
@@ -428,6 +436,8 @@ def main() -> None:
     ap.add_argument("--re-aim", action="store_true", help="push: the closed-loop (re-aiming) demonstrator")
     ap.add_argument("--perturb", type=float, default=0.0, help="with --re-aim: fraction of push demonstrations whose first leg is perturbed")
     ap.add_argument("--perturb-legs", type=int, default=1, help="with --perturb: perturb each of the first N legs (re-aimed ones too), not only the first")
+    ap.add_argument("--perturb-lateral", default="", metavar="LO,HI", help="with --perturb: |sideways offset| range, m (default 0.01,0.025)")
+    ap.add_argument("--perturb-stop", default="", metavar="LO,HI", help="with --perturb: stop short (-) / long (+) range, m (default -0.05,0.03)")
     ap.add_argument("--watch", choices=("raw", "paper"), default="raw", help="with --re-aim: replay the raw recording or its paper-processed version to see the block")
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma list of tasks to prepare and run")
     ap.add_argument("--eval-episodes", type=int, default=EVAL_EPISODES, help="evaluation scenes per policy (the first N of the 50)")
@@ -441,12 +451,14 @@ def main() -> None:
             ap.error("--perturb needs --re-aim (the open-loop demonstrator would not correct it).")
         if args.watch != "raw" and not args.re_aim:
             ap.error("--watch needs --re-aim.")
-        check_push_style(out, demonstrator_style(args.push_style, args.re_aim, args.perturb, args.watch, args.perturb_legs))
+        check_push_style(out, demonstrator_style(args.push_style, args.re_aim, args.perturb, args.watch, args.perturb_legs,
+                                               "_".join(x for x in (args.perturb_lateral, args.perturb_stop) if x)))
         reaim = None
         if args.re_aim:
             from ardemo.demonstrator import Perturbation, ReaimConfig
 
-            reaim = ReaimConfig(perturbation=Perturbation(fraction=args.perturb, legs=args.perturb_legs))
+            ranges = {k: _pair(v) for k, v in (("lateral_range_m", args.perturb_lateral), ("stop_range_m", args.perturb_stop)) if v}
+            reaim = ReaimConfig(perturbation=Perturbation(fraction=args.perturb, legs=args.perturb_legs, **ranges))
         t0 = time.perf_counter()
         prepare_datasets(out, max(CURVE), tasks, args.push_style, reaim, args.watch)
         for task in tasks:  # the curve's biggest set first: the smaller ones are its prefixes
