@@ -38,11 +38,13 @@ import numpy as np
 TASKS = ("reach3", "push", "pick_place")
 VARIANTS = ("raw", "paper", "every-k", "awe")
 POLICIES = ("bc", "bc-chunk")
-EXTRA_POLICIES = ("bc-gmm", "bc-gmm-ee", "bc-gmm-ee-mirror", "bc-gmm-ee-deep", "bc-gmm-joints", "bc-chunk-ee")
+EXTRA_POLICIES = ("bc-gmm", "bc-gmm-ee", "bc-gmm-ee-mirror", "bc-gmm-ee-d4", "bc-gmm-ee-c4", "bc-gmm-ee-deep", "bc-gmm-joints", "bc-chunk-ee")
 """Policies run only when asked (``--policies bc,bc-chunk,bc-gmm``); their rows join the tables."""
 VARIANT_POLICIES: dict[str, tuple[str, dict, dict]] = {
     "bc-gmm-ee": ("bc-gmm", {"action_space": "ee", "inputs": "relative"}, {}),
     "bc-gmm-ee-mirror": ("bc-gmm", {"action_space": "ee", "inputs": "relative"}, {"mirror": True}),
+    "bc-gmm-ee-d4": ("bc-gmm", {"action_space": "ee", "inputs": "relative"}, {"symmetry": "d4"}),
+    "bc-gmm-ee-c4": ("bc-gmm", {"action_space": "ee", "inputs": "relative"}, {"symmetry": "c4"}),
     "bc-gmm-ee-deep": ("bc-gmm", {"action_space": "ee", "inputs": "relative", "hidden": (256, 256, 256)}, {}),
     "bc-gmm-joints": ("bc-gmm", {"action_space": "joints", "inputs": "all"}, {}),
     "bc-chunk-ee": ("bc-chunk", {"action_space": "ee", "inputs": "relative"}, {}),
@@ -50,7 +52,9 @@ VARIANT_POLICIES: dict[str, tuple[str, dict, dict]] = {
 """Bench names for a policy kind with explicit settings: name -> (kind, PolicyConfig overrides,
 TrainConfig overrides). ``bc-gmm-ee``: grip-point targets with IK in the runner and
 translation-invariant inputs (bc-gmm's default since the third round; docs/learning.md,
-"Object-centric Cartesian actions"), ``-mirror`` with mirror-image copies, ``-deep`` with three
+"Object-centric Cartesian actions"), ``-mirror`` with mirror-image copies, ``-d4`` / ``-c4`` with
+the images under the square's symmetry group / its rotations (``TrainConfig.symmetry``,
+"Symmetry augmentation"), ``-deep`` with three
 hidden layers of 256; ``bc-gmm-joints``: the second round's joint targets on the whole
 observation (the rows named ``bc-gmm`` in caches made before the third round); ``bc-chunk-ee``:
 bc-chunk with bc-gmm's new action space and inputs."""

@@ -22,3 +22,8 @@ def require_torch():
             "pip install -e '.[learn]' (torch==2.13.0, CPU)."
         ) from None
     return torch
+
+
+class SymmetryError(LearnError):
+    """A symmetry augmentation that does not fit the policy (a 90 degree rotation of joint
+    targets or absolute inputs) or that ardemo does not know."""

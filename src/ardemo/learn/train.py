@@ -36,10 +36,11 @@ import numpy as np
 from ..dataset import Dataset
 from .data import Drop, LearningEpisode, build_learning_data, describe_drops
 from . import gmm
-from .errors import LearnError, require_torch
+from .errors import LearnError, SymmetryError, require_torch
 from .phase import phase_features
 from .policy import GRIPPER_ACTION, Normalization, PolicyConfig, input_columns, input_dim, make_network
 from .spec import MIRROR_Y_JOINTS, SPEC_VERSION, Spec
+from .symmetry import NORM_ON, augment, check_symmetry, group
 
 RUN_FORMAT = "ardemo.learn.run/1"
 """Version of the run directory layout and checkpoint contents."""
@@ -74,6 +75,18 @@ class TrainConfig:
         mirror: also train on the mirror image (y -> -y, :meth:`Spec.mirror_y`) of every sample
             and its copies, labels mirrored too: twice the demonstrations for tasks whose scenes
             and plans are symmetric in y (each epoch draws a sample's original or mirror copy).
+            The same as ``symmetry="mirror"`` (either sets the other; kept so that runs saved
+            with ``mirror=True`` load and mean what they meant).
+        symmetry: ``none``, ``mirror``, ``c4`` or ``d4`` (:mod:`.symmetry`): train on the images
+            of every sample and its perturbed copies under that group acting on the horizontal
+            plane (D4: the 8 symmetries of the square; C4: its 4 rotations), inputs and
+            grip-point labels transformed alike. ``c4`` and ``d4`` need ``inputs="relative"``
+            and ``action_space="ee"`` (SymmetryError otherwise). Each epoch draws, per sample,
+            one of its (image, perturbed copy) pairs at random: the same number of gradient
+            steps as without, each sample seen in every image about epochs / 8 times.
+        symmetry_norm: ``augmented`` (normalisation statistics of the data and all its images:
+            the mean of every horizontal vector is 0 and its x and y share a scale, so the
+            normalised inputs transform like the raw ones) or ``data`` (of the data alone).
     """
 
     epochs: int = 100
@@ -87,8 +100,18 @@ class TrainConfig:
     gripper_lead: int = 6
     threads: int = 1
     mirror: bool = False
+    symmetry: str = "none"
+    symmetry_norm: str = "augmented"
 
     def __post_init__(self) -> None:
+        if self.mirror and self.symmetry not in ("none", "mirror"):
+            raise SymmetryError(f"mirror copies and the {self.symmetry} symmetry exclude each other; give symmetry alone.")
+        group(self.symmetry)  # SymmetryError for an unknown name
+        if self.symmetry_norm not in NORM_ON:
+            raise SymmetryError(f"unknown symmetry normalisation {self.symmetry_norm!r}; use {' or '.join(NORM_ON)}.")
+        if self.mirror or self.symmetry == "mirror":
+            object.__setattr__(self, "mirror", True)
+            object.__setattr__(self, "symmetry", "mirror")
         if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0 or self.threads < 1 or self.joint_noise < 0 or self.noise_copies < 0:
             raise LearnError("epochs, batch size, learning rate and threads must be positive (and the noise not negative).")
 
@@ -265,16 +288,20 @@ def train_policy(
         raise LearnError(f"one policy is trained per task; got {', '.join(sorted(tasks))}.")
     task = episodes[0].task
     spec: Spec = episodes[0].spec
+    check_symmetry(train.symmetry, policy.inputs, policy.action_space)
     obs_c, targets, grip, joints_c = _training_arrays(episodes, policy, train)
     rel = _relative_targets(spec, policy, obs_c, targets, joints_c)  # (C, M, H, J)
     j = rel.shape[-1]
-    fit_obs = obs_c[0][:, :spec.obs_dim]  # the data (not the perturbed copies)
+    n_data = obs_c.shape[0]  # the data and its perturbed copies, before any images
     if train.mirror:  # the mirror image of every copy: copies C .. 2C-1
         flip = MIRROR_Y_JOINTS if policy.action_space == "joints" else np.array([1.0, -1.0, 1.0])
-        fit_obs = np.concatenate([fit_obs, spec.mirror_y(fit_obs)])
         obs_c = np.concatenate([obs_c, spec.mirror_y(obs_c)])
         rel = np.concatenate([rel, rel * flip])
-    norm = Normalization.fit(fit_obs, rel[:, :, 0, :].reshape(-1, j), spec)
+    elif train.symmetry in ("c4", "d4"):  # copies k*C .. k*C+C-1: the images under element k
+        obs_c, rel = augment(spec, obs_c, rel, train.symmetry)
+    fit = slice(None) if train.symmetry_norm == "augmented" else slice(0, n_data)
+    fit_obs = obs_c[fit][::n_data, :, :spec.obs_dim].reshape(-1, spec.obs_dim)  # the data (not the perturbed copies), each image
+    norm = Normalization.fit(fit_obs, rel[fit, :, 0, :].reshape(-1, j), spec)
     extra = obs_c.shape[2] - spec.obs_dim  # phase flags (0/1): not scaled
     norm.obs_mean = np.concatenate([norm.obs_mean, np.zeros(extra)])
     norm.obs_std = np.concatenate([norm.obs_std, np.ones(extra)])
@@ -397,6 +424,7 @@ def train_run(
     require_torch()  # before minutes of replays, not after
     policy = policy or PolicyConfig()
     train = train or TrainConfig()
+    check_symmetry(train.symmetry, policy.inputs, policy.action_space)
     out = _prepare_out(Path(out))
     ds = Dataset.open(Path(dataset))
     summary = ""
