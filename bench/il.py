@@ -38,12 +38,13 @@ import numpy as np
 TASKS = ("reach3", "push", "pick_place")
 VARIANTS = ("raw", "paper", "every-k", "awe")
 POLICIES = ("bc", "bc-chunk")
-EXTRA_POLICIES = ("bc-gmm", "bc-gmm-ee", "bc-gmm-ee-mirror", "bc-gmm-ee-d4", "bc-gmm-ee-c4", "bc-gmm-ee-deep", "bc-gmm-joints", "bc-chunk-ee")
+EXTRA_POLICIES = ("bc-gmm", "bc-gmm-ee", "bc-gmm-ee-mirror", "bc-gmm-ee-d4", "bc-gmm-ee-d4-e200", "bc-gmm-ee-c4", "bc-gmm-ee-deep", "bc-gmm-joints", "bc-chunk-ee")
 """Policies run only when asked (``--policies bc,bc-chunk,bc-gmm``); their rows join the tables."""
 VARIANT_POLICIES: dict[str, tuple[str, dict, dict]] = {
     "bc-gmm-ee": ("bc-gmm", {"action_space": "ee", "inputs": "relative"}, {}),
     "bc-gmm-ee-mirror": ("bc-gmm", {"action_space": "ee", "inputs": "relative"}, {"mirror": True}),
     "bc-gmm-ee-d4": ("bc-gmm", {"action_space": "ee", "inputs": "relative"}, {"symmetry": "d4"}),
+    "bc-gmm-ee-d4-e200": ("bc-gmm", {"action_space": "ee", "inputs": "relative"}, {"symmetry": "d4", "epochs": 200}),
     "bc-gmm-ee-c4": ("bc-gmm", {"action_space": "ee", "inputs": "relative"}, {"symmetry": "c4"}),
     "bc-gmm-ee-deep": ("bc-gmm", {"action_space": "ee", "inputs": "relative", "hidden": (256, 256, 256)}, {}),
     "bc-gmm-joints": ("bc-gmm", {"action_space": "joints", "inputs": "all"}, {}),
@@ -54,7 +55,8 @@ TrainConfig overrides). ``bc-gmm-ee``: grip-point targets with IK in the runner 
 translation-invariant inputs (bc-gmm's default since the third round; docs/learning.md,
 "Object-centric Cartesian actions"), ``-mirror`` with mirror-image copies, ``-d4`` / ``-c4`` with
 the images under the square's symmetry group / its rotations (``TrainConfig.symmetry``,
-"Symmetry augmentation"), ``-deep`` with three
+"Symmetry augmentation"; ``-d4-e200`` with 200 epochs, a named setting's own epochs win over
+``--epochs``), ``-deep`` with three
 hidden layers of 256; ``bc-gmm-joints``: the second round's joint targets on the whole
 observation (the rows named ``bc-gmm`` in caches made before the third round); ``bc-chunk-ee``:
 bc-chunk with bc-gmm's new action space and inputs."""
@@ -194,7 +196,8 @@ def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, e
         return res
     run = outp / "runs" / key
     t0 = time.perf_counter()
-    pol_cfg, train_cfg = policy_settings(policy, train_kw={"epochs": epochs, "seed": seed})
+    own = VARIANT_POLICIES.get(policy, ("", {}, {}))[2]  # a named setting's own epochs win over --epochs
+    pol_cfg, train_cfg = policy_settings(policy, train_kw={"seed": seed, **({} if "epochs" in own else {"epochs": epochs})})
     reports = train_episodes(eps, run, pol_cfg, train_cfg,
                              config={"bench": key, "ids": [e.id for e in eps]})
     train_s = time.perf_counter() - t0
@@ -202,7 +205,7 @@ def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, e
     rows = evaluate(run, task, episodes=eval_episodes, seed=EVAL_SEED)
     eval_s = time.perf_counter() - t0
     res = {
-        "key": key, "variant": variant, "task": task, "policy": policy, "seed": seed, "n_demos": n, "epochs": epochs,
+        "key": key, "variant": variant, "task": task, "policy": policy, "seed": seed, "n_demos": n, "epochs": train_cfg.epochs,
         "train_episodes": len(eps), "dropped": len(drops), "samples": reports[0].samples, "final_loss": reports[0].final_loss,
         "train_s": train_s, "train_step_s": reports[0].seconds, "eval_s": eval_s, "eval_episodes": eval_episodes, "success": success_rate(rows),
         "final_distance_mean": float(np.mean([r.final_distance for r in rows])), "rows": [r.to_dict() for r in rows],

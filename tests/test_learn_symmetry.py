@@ -6,6 +6,7 @@ of ardemo mocked.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -182,3 +183,27 @@ def test_rotations_refuse_joint_targets_and_absolute_inputs(push, tmp_path):
     assert TrainConfig(mirror=True) == TrainConfig(symmetry="mirror") and TrainConfig(mirror=True).symmetry == "mirror"
     old = {k: v for k, v in TrainConfig(mirror=True).__dict__.items() if k not in ("symmetry", "symmetry_norm")}
     assert TrainConfig(**old).symmetry == "mirror"
+
+
+def test_cli_train_defaults_bc_gmm_to_d4_and_refuses_rotated_joint_targets(push, tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+
+    ds, _ = push
+    env = {**os.environ, "MUJOCO_GL": "egl", "COLUMNS": "400"}
+    ardemo = [sys.executable, "-m", "ardemo", "train", str(ds.path)]
+    r = subprocess.run([*ardemo, "--out", str(tmp_path / "j"), "--policy", "bc-gmm", "--action-space", "joints", "--symmetry", "d4"],
+                       capture_output=True, text=True, env=env)
+    assert r.returncode == 1 and r.stderr.strip().count("\n") == 0 and "relative inputs and grip-point targets" in r.stderr, r.stderr
+    r = subprocess.run([*ardemo, "--out", str(tmp_path / "g"), "--policy", "bc-gmm", "--epochs", "1"], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    saved = json.loads((tmp_path / "g" / "config.json").read_text())
+    assert saved["train"]["symmetry"] == "d4" and saved["train"]["epochs"] == 1 and "--symmetry d4" in saved["command"]
+    default = TrainConfig.for_policy(PolicyConfig.for_kind("bc-gmm"), seed=3)
+    assert default.symmetry == "d4" and default.epochs_for("push") == 200 and default.epochs_for("reach3") == 100 and default.seed == 3
+    assert TrainConfig(**json.loads(json.dumps(dataclasses.asdict(default)))) == default  # as config.json stores it
+    assert TrainConfig.for_policy(PolicyConfig.for_kind("bc-gmm"), epochs=7).epochs_for("push") == 7
+    assert TrainConfig.for_policy(PolicyConfig.for_kind("bc-chunk")).symmetry == "none"
+    assert TrainConfig.for_policy(PolicyConfig.for_kind("bc-gmm", action_space="joints", inputs="all")) == TrainConfig()

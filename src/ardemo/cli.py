@@ -624,16 +624,18 @@ def train(
     dataset: Optional[Path] = typer.Argument(None, help="dataset folder (raw or processed demonstrations); not needed with --config"),
     out: Path = typer.Option(..., "--out", help="run folder to write (checkpoints, config.json, train_log.json)"),
     policy: str = typer.Option("bc", "--policy", help="bc (MLP on the current observation), bc-chunk (predicts a chunk of future actions) or bc-gmm (a mixture over the chunk, mode committed per chunk, phase inputs, grip-point targets)"),
-    epochs: int = typer.Option(100, "--epochs", help="passes over the training samples"),
+    epochs: Optional[int] = typer.Option(None, "--epochs", help="passes over the training samples; default: bc-gmm 200, the others 100"),
     seed: int = typer.Option(0, "--seed", help="seeds weight init and shuffling (same seed, same weights)"),
     accepted_only: bool = typer.Option(False, "--accepted-only", help="only episodes reviewed as accepted (default: accepted and unreviewed; rejected never)"),
     task: Optional[str] = typer.Option(None, "--task", help="only this task's episodes (default: one policy per task in the dataset)"),
     config: Optional[Path] = typer.Option(None, "--config", help="repeat the run a config.json describes (dataset, episodes, settings)"),
     action_space: Optional[str] = typer.Option(None, "--action-space", help="joints (joint targets) or ee (grip-point targets, IK in the runner); default: bc-gmm ee, the others joints"),
     inputs: Optional[str] = typer.Option(None, "--inputs", help="all (the whole observation) or relative (translation-invariant features only); default: bc-gmm relative, the others all"),
+    symmetry: Optional[str] = typer.Option(None, "--symmetry", help="also train on the samples' images: none, mirror (y -> -y), c4 (4 rotations) or d4 (the square's 8 symmetries; c4 and d4 need --inputs relative --action-space ee); default: bc-gmm d4, the others none"),
 ) -> None:
     """Train behaviour-cloning policies (one per task) on a dataset's demonstrations."""
     from .learn.policy import ACTION_SPACES, INPUTS, POLICIES, PolicyConfig
+    from .learn.symmetry import SYMMETRIES
     from .learn.train import TrainConfig, train_from_config, train_run
 
     if config is None and dataset is None:
@@ -644,6 +646,8 @@ def train(
         raise typer.BadParameter(f"choose {' or '.join(ACTION_SPACES)}.", param_hint="--action-space")
     if inputs is not None and inputs not in INPUTS:
         raise typer.BadParameter(f"choose {' or '.join(INPUTS)}.", param_hint="--inputs")
+    if symmetry is not None and symmetry not in SYMMETRIES:
+        raise typer.BadParameter(f"choose {', '.join(SYMMETRIES)}.", param_hint="--symmetry")
     if task is not None:
         _check_task(task)
     with progress_bar() as bar:
@@ -653,7 +657,7 @@ def train(
         else:
             chosen = {k: v for k, v in (("action_space", action_space), ("inputs", inputs)) if v is not None}
             pol = PolicyConfig.for_kind(policy, **chosen)
-            report = train_run(dataset, out, pol, TrainConfig(epochs=epochs, seed=seed), accepted_only=accepted_only,
+            report = train_run(dataset, out, pol, TrainConfig.for_policy(pol, epochs=epochs, seed=seed, symmetry=symmetry), accepted_only=accepted_only,
                                task=task, progress=epoch, build_progress=build, on_selected=on_selected)
     if report.selection_summary:
         console.print(report.selection_summary)

@@ -56,6 +56,8 @@ class TrainConfig:
 
     Attributes:
         epochs: passes over the training samples.
+        task_epochs: task -> epochs for the tasks that train longer or shorter than ``epochs``
+            (``bc-gmm``'s default trains push 200 epochs, the others 100: :data:`GMM_TRAIN_DEFAULTS`).
         seed: seeds weight init and shuffling.
         batch_size: samples per gradient step.
         lr: Adam's initial learning rate (cosine-decayed to 0 over the run).
@@ -90,6 +92,7 @@ class TrainConfig:
     """
 
     epochs: int = 100
+    task_epochs: dict[str, int] = field(default_factory=dict)
     seed: int = 0
     batch_size: int = 256
     lr: float = 1e-3
@@ -112,8 +115,36 @@ class TrainConfig:
         if self.mirror or self.symmetry == "mirror":
             object.__setattr__(self, "mirror", True)
             object.__setattr__(self, "symmetry", "mirror")
-        if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0 or self.threads < 1 or self.joint_noise < 0 or self.noise_copies < 0:
+        object.__setattr__(self, "task_epochs", {str(k): int(v) for k, v in dict(self.task_epochs).items()})
+        if self.epochs < 1 or min(self.task_epochs.values(), default=1) < 1 or self.batch_size < 1 or not self.lr > 0 or self.threads < 1 or self.joint_noise < 0 or self.noise_copies < 0:
             raise LearnError("epochs, batch size, learning rate and threads must be positive (and the noise not negative).")
+
+    @classmethod
+    def for_policy(cls, policy: PolicyConfig, **kwargs: Any) -> TrainConfig:
+        """The training defaults for ``policy``: :data:`GMM_TRAIN_DEFAULTS` for a ``bc-gmm`` policy
+        with relative inputs and grip-point targets (its own defaults), the dataclass defaults
+        otherwise; ``kwargs`` override them (``epochs=None`` or ``symmetry=None``: the default;
+        an explicit ``epochs`` holds for every task)."""
+        kwargs = {k: v for k, v in kwargs.items() if v is not None}
+        if "epochs" in kwargs:
+            kwargs.setdefault("task_epochs", {})
+        if policy.kind == "bc-gmm" and policy.inputs == "relative" and policy.action_space == "ee":
+            for k, v in GMM_TRAIN_DEFAULTS.items():
+                kwargs.setdefault(k, v)
+        return cls(**kwargs)
+
+
+    def epochs_for(self, task: str) -> int:
+        """Epochs ``task``'s policy trains: :attr:`task_epochs`' entry, else :attr:`epochs`."""
+        return int(self.task_epochs.get(task, self.epochs))
+
+
+GMM_TRAIN_DEFAULTS: dict[str, Any] = {"symmetry": "d4", "task_epochs": {"push": 200}}
+"""Training defaults of ``bc-gmm`` with its default inputs and targets (:meth:`TrainConfig.for_policy`;
+``ardemo train``): the images under the square's symmetry group; push 200 epochs, reach3 and
+pick_place 100 (with 200 reach3 fell to 76-78 %; issue 10's fourth round, docs/learning.md
+"Symmetry augmentation"). The dataclass defaults (no symmetry, 100 epochs for every task) are
+what runs saved before stored."""
 
 
 @dataclass
@@ -322,10 +353,11 @@ def train_policy(
         copies, m = X.shape[0], X.shape[1]
         steps_per_epoch = max(1, int(np.ceil(m / train.batch_size)))
         opt = torch.optim.Adam(net.parameters(), lr=train.lr, weight_decay=train.weight_decay)
-        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=train.epochs * steps_per_epoch)
+        epochs = train.epochs_for(task)
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs * steps_per_epoch)
         bce = torch.nn.BCEWithLogitsLoss()
         losses: list[float] = []
-        for epoch in range(train.epochs):
+        for epoch in range(epochs):
             perm = torch.randperm(m, generator=gen)
             which = torch.randint(0, copies, (m,), generator=gen)
             total = 0.0
@@ -346,7 +378,7 @@ def train_policy(
                 total += float(loss.detach()) * len(idx)
             losses.append(total / m)
             if progress is not None:
-                progress(task, epoch + 1, train.epochs, losses[-1])
+                progress(task, epoch + 1, epochs, losses[-1])
     finally:
         torch.set_num_threads(threads)
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -356,7 +388,7 @@ def train_policy(
         "train_scenes": [{k: np.asarray(v).tolist() for k, v in e.scene.items()} for e in episodes],
         "episodes": [e.id for e in episodes],
     }
-    report = TaskReport(task=task, episodes=len(episodes), samples=m, epochs=train.epochs, first_loss=losses[0],
+    report = TaskReport(task=task, episodes=len(episodes), samples=m, epochs=epochs, first_loss=losses[0],
                         final_loss=losses[-1], seconds=seconds, losses=losses, cpu_seconds=cpu)
     return ckpt, report
 
@@ -442,8 +474,10 @@ def train_run(
         first = describe_drops(drops[:1])[0]
         raise LearnError(f"none of the {len(ids)} episodes of {ds.path} replays successfully, so there is nothing to train on (e.g. {first}).")
     config = {
-        "command": shlex.join(["ardemo", "train", str(ds.path), "--out", str(out), "--policy", policy.kind, "--epochs", str(train.epochs),
-                               "--seed", str(train.seed), "--action-space", policy.action_space, "--inputs", policy.inputs]
+        "command": shlex.join(["ardemo", "train", str(ds.path), "--out", str(out), "--policy", policy.kind]
+                              + ([] if train.task_epochs else ["--epochs", str(train.epochs)])  # per-task epochs: the policy's default
+                              + ["--seed", str(train.seed), "--action-space", policy.action_space, "--inputs", policy.inputs,
+                               "--symmetry", train.symmetry]
                               + (["--accepted-only"] if accepted_only else [])),
         "dataset": str(Path(ds.path).resolve()), "accepted_only": accepted_only, "task": task, "ids": list(ids),
         "drops": [asdict(d) for d in drops], "selection": summary,
