@@ -200,10 +200,18 @@ def test_cli_train_defaults_bc_gmm_to_d4_and_refuses_rotated_joint_targets(push,
     r = subprocess.run([*ardemo, "--out", str(tmp_path / "g"), "--policy", "bc-gmm", "--epochs", "1"], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
     saved = json.loads((tmp_path / "g" / "config.json").read_text())
-    assert saved["train"]["symmetry"] == "d4" and saved["train"]["epochs"] == 1 and "--symmetry d4" in saved["command"]
+    assert saved["train"]["symmetry"] == "d4" and saved["train"]["epochs"] == 1 and "--epochs 1" in saved["command"]
+    assert saved["train"]["task_overrides"] == {"reach3": {"symmetry": "none"}} and "--symmetry" not in saved["command"]
     default = TrainConfig.for_policy(PolicyConfig.for_kind("bc-gmm"), seed=3)
-    assert default.symmetry == "d4" and default.epochs_for("push") == 200 and default.epochs_for("reach3") == 100 and default.seed == 3
+    push, reach3, pick = (default.for_task(t) for t in ("push", "reach3", "pick_place"))
+    assert (push.symmetry, push.epochs, reach3.symmetry, reach3.epochs, pick.symmetry, pick.epochs) == ("d4", 200, "none", 100, "d4", 100)
+    assert push.seed == reach3.seed == 3 and push.task_overrides == {}
     assert TrainConfig(**json.loads(json.dumps(dataclasses.asdict(default)))) == default  # as config.json stores it
-    assert TrainConfig.for_policy(PolicyConfig.for_kind("bc-gmm"), epochs=7).epochs_for("push") == 7
+    given = TrainConfig.for_policy(PolicyConfig.for_kind("bc-gmm"), epochs=7, symmetry="c4")  # explicit settings hold for every task
+    assert {(given.for_task(t).epochs, given.for_task(t).symmetry) for t in ("push", "reach3", "pick_place")} == {(7, "c4")}
+    with pytest.raises(LearnError, match="not a training setting"):
+        TrainConfig(task_overrides={"push": {"epoch": 3}})
+    with pytest.raises(SymmetryError):
+        TrainConfig(task_overrides={"push": {"symmetry": "d6"}})
     assert TrainConfig.for_policy(PolicyConfig.for_kind("bc-chunk")).symmetry == "none"
     assert TrainConfig.for_policy(PolicyConfig.for_kind("bc-gmm", action_space="joints", inputs="all")) == TrainConfig()

@@ -189,7 +189,8 @@ def _quick_bc(processed: Dataset, run: Path, report: QuickstartReport, step, see
                 jobs[task] = step(f"BC: train {task}", total)
             jobs[task]()
 
-        result = train_run(processed.path, run, PolicyConfig.for_kind(QUICK_POLICY), TrainConfig(epochs=100, seed=seed),
+        pol = PolicyConfig.for_kind(QUICK_POLICY)
+        result = train_run(processed.path, run, pol, TrainConfig.for_policy(pol, seed=seed),  # the policy's defaults (D4 images)
                            progress=epoch, build_progress=advance)
     except MissingExtraError as exc:
         report.lines.append(f"skipped the BC run: {exc}")

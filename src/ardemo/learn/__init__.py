@@ -2,6 +2,7 @@
 
 * :mod:`.spec`: the versioned observation/action layout every consumer shares (exports too).
 * :mod:`.data`: episodes -> fixed-rate (obs, action) arrays by replaying them in the MuJoCo Fetch.
+* :mod:`.symmetry`: the training samples' images under the square's symmetry group (D4).
 * :mod:`.policy`, :mod:`.train`, :mod:`.evaluate`: need PyTorch (the ``learn`` extra) and import it
   lazily; this package imports without it.
 """

@@ -15,8 +15,10 @@ cosine-decayed learning rate, mini-batches; loss = MSE of the normalised joint t
 to the measured joints, see :mod:`.policy`; or grip-point targets relative to the measured grip
 point with ``action_space="ee"``) + binary cross-entropy of the gripper command, over every step
 of the chunk (``bc-gmm``: the mixture's loss, :mod:`.gmm`). The data are augmented with copies whose arm joints are perturbed
-(observations recomputed with FK), labelled with the same targets: corrective labels for free. Small MLPs on low-dimensional
-data: seconds to a minute per task on one CPU thread.
+(observations recomputed with FK), labelled with the same targets: corrective labels for free. With
+``TrainConfig.symmetry`` every sample and copy also comes as its images under the y -> -y mirror or
+the square's symmetry group (:mod:`.symmetry`; ``bc-gmm``'s default is D4). Small MLPs on
+low-dimensional data: seconds to a minute per task on one CPU thread.
 """
 
 from __future__ import annotations
@@ -56,8 +58,9 @@ class TrainConfig:
 
     Attributes:
         epochs: passes over the training samples.
-        task_epochs: task -> epochs for the tasks that train longer or shorter than ``epochs``
-            (``bc-gmm``'s default trains push 200 epochs, the others 100: :data:`GMM_TRAIN_DEFAULTS`).
+        task_overrides: task -> settings (field -> value) that differ for that task's policy
+            (:meth:`for_task`; ``bc-gmm``'s defaults train push 200 epochs and reach3 without
+            symmetry images: :data:`GMM_TRAIN_DEFAULTS`).
         seed: seeds weight init and shuffling.
         batch_size: samples per gradient step.
         lr: Adam's initial learning rate (cosine-decayed to 0 over the run).
@@ -92,7 +95,7 @@ class TrainConfig:
     """
 
     epochs: int = 100
-    task_epochs: dict[str, int] = field(default_factory=dict)
+    task_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     seed: int = 0
     batch_size: int = 256
     lr: float = 1e-3
@@ -115,36 +118,53 @@ class TrainConfig:
         if self.mirror or self.symmetry == "mirror":
             object.__setattr__(self, "mirror", True)
             object.__setattr__(self, "symmetry", "mirror")
-        object.__setattr__(self, "task_epochs", {str(k): int(v) for k, v in dict(self.task_epochs).items()})
-        if self.epochs < 1 or min(self.task_epochs.values(), default=1) < 1 or self.batch_size < 1 or not self.lr > 0 or self.threads < 1 or self.joint_noise < 0 or self.noise_copies < 0:
+        if not isinstance(self.task_overrides, dict) or not all(isinstance(v, dict) for v in self.task_overrides.values()):
+            raise LearnError("per-task training settings must map a task to its settings.")
+        object.__setattr__(self, "task_overrides", {str(k): dict(v) for k, v in self.task_overrides.items()})
+        for task, ov in self.task_overrides.items():
+            bad = set(ov) - {f for f in self.__dataclass_fields__ if f != "task_overrides"}
+            if bad:
+                raise LearnError(f"{', '.join(sorted(bad))} is not a training setting (per-task settings of {task}).")
+            self.for_task(task)  # the same checks for the task's settings
+        if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0 or self.threads < 1 or self.joint_noise < 0 or self.noise_copies < 0:
             raise LearnError("epochs, batch size, learning rate and threads must be positive (and the noise not negative).")
 
     @classmethod
     def for_policy(cls, policy: PolicyConfig, **kwargs: Any) -> TrainConfig:
         """The training defaults for ``policy``: :data:`GMM_TRAIN_DEFAULTS` for a ``bc-gmm`` policy
         with relative inputs and grip-point targets (its own defaults), the dataclass defaults
-        otherwise; ``kwargs`` override them (``epochs=None`` or ``symmetry=None``: the default;
-        an explicit ``epochs`` holds for every task)."""
+        otherwise; ``kwargs`` override them for every task (``epochs=None`` or ``symmetry=None``:
+        the default)."""
         kwargs = {k: v for k, v in kwargs.items() if v is not None}
-        if "epochs" in kwargs:
-            kwargs.setdefault("task_epochs", {})
+        given = set(kwargs)  # a setting given explicitly holds for every task
+        if given & {"mirror", "symmetry"}:
+            given |= {"mirror", "symmetry"}
         if policy.kind == "bc-gmm" and policy.inputs == "relative" and policy.action_space == "ee":
             for k, v in GMM_TRAIN_DEFAULTS.items():
                 kwargs.setdefault(k, v)
+        if "task_overrides" not in given:
+            kept = {t: {k: v for k, v in ov.items() if k not in given} for t, ov in kwargs.get("task_overrides", {}).items()}
+            kwargs["task_overrides"] = {t: ov for t, ov in kept.items() if ov}
         return cls(**kwargs)
 
+    def for_task(self, task: str) -> TrainConfig:
+        """The settings ``task``'s policy trains with: these with :attr:`task_overrides`' entry applied."""
+        ov = self.task_overrides.get(task)
+        if not ov:
+            return self
+        base = {k: v for k, v in asdict(self).items() if k != "task_overrides"}
+        if "mirror" in ov or "symmetry" in ov:  # one setting: the task's own decides
+            base.pop("mirror")
+            base.pop("symmetry")
+        return TrainConfig(**{**base, **ov})
 
-    def epochs_for(self, task: str) -> int:
-        """Epochs ``task``'s policy trains: :attr:`task_epochs`' entry, else :attr:`epochs`."""
-        return int(self.task_epochs.get(task, self.epochs))
 
-
-GMM_TRAIN_DEFAULTS: dict[str, Any] = {"symmetry": "d4", "task_epochs": {"push": 200}}
+GMM_TRAIN_DEFAULTS: dict[str, Any] = {"symmetry": "d4", "task_overrides": {"push": {"epochs": 200}, "reach3": {"symmetry": "none"}}}
 """Training defaults of ``bc-gmm`` with its default inputs and targets (:meth:`TrainConfig.for_policy`;
-``ardemo train``): the images under the square's symmetry group; push 200 epochs, reach3 and
-pick_place 100 (with 200 reach3 fell to 76-78 %; issue 10's fourth round, docs/learning.md
-"Symmetry augmentation"). The dataclass defaults (no symmetry, 100 epochs for every task) are
-what runs saved before stored."""
+``ardemo train``): the images under the square's symmetry group, 100 epochs; push 200 epochs;
+reach3 without images (D4 cost it 4-5 points on two demonstration sets, 200 epochs 17). Issue
+10's fourth round, docs/learning.md "Symmetry augmentation". The dataclass defaults (no
+symmetry, 100 epochs for every task) are what runs saved before stored."""
 
 
 @dataclass
@@ -319,6 +339,7 @@ def train_policy(
         raise LearnError(f"one policy is trained per task; got {', '.join(sorted(tasks))}.")
     task = episodes[0].task
     spec: Spec = episodes[0].spec
+    train = train.for_task(task)
     check_symmetry(train.symmetry, policy.inputs, policy.action_space)
     obs_c, targets, grip, joints_c = _training_arrays(episodes, policy, train)
     rel = _relative_targets(spec, policy, obs_c, targets, joints_c)  # (C, M, H, J)
@@ -353,7 +374,7 @@ def train_policy(
         copies, m = X.shape[0], X.shape[1]
         steps_per_epoch = max(1, int(np.ceil(m / train.batch_size)))
         opt = torch.optim.Adam(net.parameters(), lr=train.lr, weight_decay=train.weight_decay)
-        epochs = train.epochs_for(task)
+        epochs = train.epochs
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs * steps_per_epoch)
         bce = torch.nn.BCEWithLogitsLoss()
         losses: list[float] = []
@@ -456,7 +477,8 @@ def train_run(
     require_torch()  # before minutes of replays, not after
     policy = policy or PolicyConfig()
     train = train or TrainConfig()
-    check_symmetry(train.symmetry, policy.inputs, policy.action_space)
+    for t in [None, *train.task_overrides]:
+        check_symmetry((train if t is None else train.for_task(t)).symmetry, policy.inputs, policy.action_space)
     out = _prepare_out(Path(out))
     ds = Dataset.open(Path(dataset))
     summary = ""
@@ -475,9 +497,8 @@ def train_run(
         raise LearnError(f"none of the {len(ids)} episodes of {ds.path} replays successfully, so there is nothing to train on (e.g. {first}).")
     config = {
         "command": shlex.join(["ardemo", "train", str(ds.path), "--out", str(out), "--policy", policy.kind]
-                              + ([] if train.task_epochs else ["--epochs", str(train.epochs)])  # per-task epochs: the policy's default
-                              + ["--seed", str(train.seed), "--action-space", policy.action_space, "--inputs", policy.inputs,
-                               "--symmetry", train.symmetry]
+                              + _flag("--epochs", train.epochs, train, ("epochs",)) + _flag("--symmetry", train.symmetry, train, ("symmetry", "mirror"))
+                              + ["--seed", str(train.seed), "--action-space", policy.action_space, "--inputs", policy.inputs]
                               + (["--accepted-only"] if accepted_only else [])),
         "dataset": str(Path(ds.path).resolve()), "accepted_only": accepted_only, "task": task, "ids": list(ids),
         "drops": [asdict(d) for d in drops], "selection": summary,
@@ -485,6 +506,13 @@ def train_run(
     reports = train_episodes(episodes, out, policy, train, config=config, progress=progress)
     files = [out / CONFIG_FILE, out / LOG_FILE] + [out / f"{r.task}.pt" for r in reports]
     return TrainReport(run=out, tasks=reports, drops=drops, selection_summary=summary, files=files, build_seconds=build_s)
+
+
+def _flag(flag: str, value: Any, train: TrainConfig, fields: tuple[str, ...]) -> list[str]:
+    """``[flag, value]`` for the run's command line, or nothing where a task's own setting of
+    ``fields`` differs (``ardemo train`` then uses the policy's per-task defaults)."""
+    per_task = any(f in ov for ov in train.task_overrides.values() for f in fields)
+    return [] if per_task else [flag, str(value)]
 
 
 def read_config(path: str | os.PathLike[str]) -> dict[str, Any]:
