@@ -58,9 +58,6 @@ class TrainConfig:
 
     Attributes:
         epochs: passes over the training samples.
-        task_overrides: task -> settings (field -> value) that differ for that task's policy
-            (:meth:`for_task`; ``bc-gmm``'s defaults train push 200 epochs and reach3 without
-            symmetry images: :data:`GMM_TRAIN_DEFAULTS`).
         seed: seeds weight init and shuffling.
         batch_size: samples per gradient step.
         lr: Adam's initial learning rate (cosine-decayed to 0 over the run).
@@ -92,10 +89,12 @@ class TrainConfig:
         symmetry_norm: ``augmented`` (normalisation statistics of the data and all its images:
             the mean of every horizontal vector is 0 and its x and y share a scale, so the
             normalised inputs transform like the raw ones) or ``data`` (of the data alone).
+        task_overrides: task -> settings (field -> value) that differ for that task's policy
+            (:meth:`for_task`; ``bc-gmm``'s defaults train push 200 epochs and reach3 without
+            symmetry images: :data:`GMM_TRAIN_DEFAULTS`).
     """
 
     epochs: int = 100
-    task_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     seed: int = 0
     batch_size: int = 256
     lr: float = 1e-3
@@ -108,6 +107,7 @@ class TrainConfig:
     mirror: bool = False
     symmetry: str = "none"
     symmetry_norm: str = "augmented"
+    task_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.mirror and self.symmetry not in ("none", "mirror"):
@@ -162,7 +162,8 @@ class TrainConfig:
 GMM_TRAIN_DEFAULTS: dict[str, Any] = {"symmetry": "d4", "task_overrides": {"push": {"epochs": 200}, "reach3": {"symmetry": "none"}}}
 """Training defaults of ``bc-gmm`` with its default inputs and targets (:meth:`TrainConfig.for_policy`;
 ``ardemo train``): the images under the square's symmetry group, 100 epochs; push 200 epochs;
-reach3 without images (D4 cost it 4-5 points on two demonstration sets, 200 epochs 17). Issue
+reach3 without images (D4 cost it 4 and 6 points on two demonstration sets, D4 with 200 epochs
+19). Issue
 10's fourth round, docs/learning.md "Symmetry augmentation". The dataclass defaults (no
 symmetry, 100 epochs for every task) are what runs saved before stored."""
 
@@ -374,11 +375,10 @@ def train_policy(
         copies, m = X.shape[0], X.shape[1]
         steps_per_epoch = max(1, int(np.ceil(m / train.batch_size)))
         opt = torch.optim.Adam(net.parameters(), lr=train.lr, weight_decay=train.weight_decay)
-        epochs = train.epochs
-        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs * steps_per_epoch)
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=train.epochs * steps_per_epoch)
         bce = torch.nn.BCEWithLogitsLoss()
         losses: list[float] = []
-        for epoch in range(epochs):
+        for epoch in range(train.epochs):
             perm = torch.randperm(m, generator=gen)
             which = torch.randint(0, copies, (m,), generator=gen)
             total = 0.0
@@ -399,7 +399,7 @@ def train_policy(
                 total += float(loss.detach()) * len(idx)
             losses.append(total / m)
             if progress is not None:
-                progress(task, epoch + 1, epochs, losses[-1])
+                progress(task, epoch + 1, train.epochs, losses[-1])
     finally:
         torch.set_num_threads(threads)
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -409,7 +409,7 @@ def train_policy(
         "train_scenes": [{k: np.asarray(v).tolist() for k, v in e.scene.items()} for e in episodes],
         "episodes": [e.id for e in episodes],
     }
-    report = TaskReport(task=task, episodes=len(episodes), samples=m, epochs=epochs, first_loss=losses[0],
+    report = TaskReport(task=task, episodes=len(episodes), samples=m, epochs=train.epochs, first_loss=losses[0],
                         final_loss=losses[-1], seconds=seconds, losses=losses, cpu_seconds=cpu)
     return ckpt, report
 
