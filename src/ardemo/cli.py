@@ -624,7 +624,7 @@ def train(
     dataset: Optional[Path] = typer.Argument(None, help="dataset folder (raw or processed demonstrations); not needed with --config"),
     out: Path = typer.Option(..., "--out", help="run folder to write (checkpoints, config.json, train_log.json)"),
     policy: str = typer.Option("bc", "--policy", help="bc (MLP on the current observation), bc-chunk (predicts a chunk of future actions) or bc-gmm (a mixture over the chunk, mode committed per chunk, phase inputs, grip-point targets)"),
-    epochs: Optional[int] = typer.Option(None, "--epochs", help="passes over the training samples; default: bc-gmm 200, the others 100"),
+    epochs: Optional[int] = typer.Option(None, "--epochs", help="passes over the training samples; default 100 (bc-gmm trains push 200)"),
     seed: int = typer.Option(0, "--seed", help="seeds weight init and shuffling (same seed, same weights)"),
     accepted_only: bool = typer.Option(False, "--accepted-only", help="only episodes reviewed as accepted (default: accepted and unreviewed; rejected never)"),
     task: Optional[str] = typer.Option(None, "--task", help="only this task's episodes (default: one policy per task in the dataset)"),

@@ -163,9 +163,8 @@ GMM_TRAIN_DEFAULTS: dict[str, Any] = {"symmetry": "d4", "task_overrides": {"push
 """Training defaults of ``bc-gmm`` with its default inputs and targets (:meth:`TrainConfig.for_policy`;
 ``ardemo train``): the images under the square's symmetry group, 100 epochs; push 200 epochs;
 reach3 without images (D4 cost it 4 and 6 points on two demonstration sets, D4 with 200 epochs
-19). Issue
-10's fourth round, docs/learning.md "Symmetry augmentation". The dataclass defaults (no
-symmetry, 100 epochs for every task) are what runs saved before stored."""
+19). Issue 10's fourth round, docs/learning.md "Symmetry augmentation". The dataclass defaults
+(no symmetry, 100 epochs for every task) are what runs saved before stored."""
 
 
 @dataclass
