@@ -15,8 +15,10 @@ cosine-decayed learning rate, mini-batches; loss = MSE of the normalised joint t
 to the measured joints, see :mod:`.policy`; or grip-point targets relative to the measured grip
 point with ``action_space="ee"``) + binary cross-entropy of the gripper command, over every step
 of the chunk (``bc-gmm``: the mixture's loss, :mod:`.gmm`). The data are augmented with copies whose arm joints are perturbed
-(observations recomputed with FK), labelled with the same targets: corrective labels for free. Small MLPs on low-dimensional
-data: seconds to a minute per task on one CPU thread.
+(observations recomputed with FK), labelled with the same targets: corrective labels for free. With
+``TrainConfig.symmetry`` every sample and copy also comes as its images under the y -> -y mirror or
+the square's symmetry group (:mod:`.symmetry`; ``bc-gmm``'s default is D4). Small MLPs on
+low-dimensional data: seconds to a minute per task on one CPU thread.
 """
 
 from __future__ import annotations
@@ -36,10 +38,11 @@ import numpy as np
 from ..dataset import Dataset
 from .data import Drop, LearningEpisode, build_learning_data, describe_drops
 from . import gmm
-from .errors import LearnError, require_torch
+from .errors import LearnError, SymmetryError, require_torch
 from .phase import phase_features
 from .policy import GRIPPER_ACTION, Normalization, PolicyConfig, input_columns, input_dim, make_network
 from .spec import MIRROR_Y_JOINTS, SPEC_VERSION, Spec
+from .symmetry import NORM_ON, augment, check_symmetry, group
 
 RUN_FORMAT = "ardemo.learn.run/1"
 """Version of the run directory layout and checkpoint contents."""
@@ -74,6 +77,21 @@ class TrainConfig:
         mirror: also train on the mirror image (y -> -y, :meth:`Spec.mirror_y`) of every sample
             and its copies, labels mirrored too: twice the demonstrations for tasks whose scenes
             and plans are symmetric in y (each epoch draws a sample's original or mirror copy).
+            The same as ``symmetry="mirror"`` (either sets the other; kept so that runs saved
+            with ``mirror=True`` load and mean what they meant).
+        symmetry: ``none``, ``mirror``, ``c4`` or ``d4`` (:mod:`.symmetry`): train on the images
+            of every sample and its perturbed copies under that group acting on the horizontal
+            plane (D4: the 8 symmetries of the square; C4: its 4 rotations), inputs and
+            grip-point labels transformed alike. ``c4`` and ``d4`` need ``inputs="relative"``
+            and ``action_space="ee"`` (SymmetryError otherwise). Each epoch draws, per sample,
+            one of its (image, perturbed copy) pairs at random: the same number of gradient
+            steps as without, each sample seen in every image about epochs / 8 times.
+        symmetry_norm: ``augmented`` (normalisation statistics of the data and all its images:
+            the mean of every horizontal vector is 0 and its x and y share a scale, so the
+            normalised inputs transform like the raw ones) or ``data`` (of the data alone).
+        task_overrides: task -> settings (field -> value) that differ for that task's policy
+            (:meth:`for_task`; ``bc-gmm``'s defaults train push 200 epochs and reach3 without
+            symmetry images: :data:`GMM_TRAIN_DEFAULTS`).
     """
 
     epochs: int = 100
@@ -87,10 +105,66 @@ class TrainConfig:
     gripper_lead: int = 6
     threads: int = 1
     mirror: bool = False
+    symmetry: str = "none"
+    symmetry_norm: str = "augmented"
+    task_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if self.mirror and self.symmetry not in ("none", "mirror"):
+            raise SymmetryError(f"mirror copies and the {self.symmetry} symmetry exclude each other; give symmetry alone.")
+        group(self.symmetry)  # SymmetryError for an unknown name
+        if self.symmetry_norm not in NORM_ON:
+            raise SymmetryError(f"unknown symmetry normalisation {self.symmetry_norm!r}; use {' or '.join(NORM_ON)}.")
+        if self.mirror or self.symmetry == "mirror":
+            object.__setattr__(self, "mirror", True)
+            object.__setattr__(self, "symmetry", "mirror")
+        if not isinstance(self.task_overrides, dict) or not all(isinstance(v, dict) for v in self.task_overrides.values()):
+            raise LearnError("per-task training settings must map a task to its settings.")
+        object.__setattr__(self, "task_overrides", {str(k): dict(v) for k, v in self.task_overrides.items()})
+        for task, ov in self.task_overrides.items():
+            bad = set(ov) - {f for f in self.__dataclass_fields__ if f != "task_overrides"}
+            if bad:
+                raise LearnError(f"{', '.join(sorted(bad))} is not a training setting (per-task settings of {task}).")
+            self.for_task(task)  # the same checks for the task's settings
         if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0 or self.threads < 1 or self.joint_noise < 0 or self.noise_copies < 0:
             raise LearnError("epochs, batch size, learning rate and threads must be positive (and the noise not negative).")
+
+    @classmethod
+    def for_policy(cls, policy: PolicyConfig, **kwargs: Any) -> TrainConfig:
+        """The training defaults for ``policy``: :data:`GMM_TRAIN_DEFAULTS` for a ``bc-gmm`` policy
+        with relative inputs and grip-point targets (its own defaults), the dataclass defaults
+        otherwise; ``kwargs`` override them for every task (``epochs=None`` or ``symmetry=None``:
+        the default)."""
+        kwargs = {k: v for k, v in kwargs.items() if v is not None}
+        given = set(kwargs)  # a setting given explicitly holds for every task
+        if given & {"mirror", "symmetry"}:
+            given |= {"mirror", "symmetry"}
+        if policy.kind == "bc-gmm" and policy.inputs == "relative" and policy.action_space == "ee":
+            for k, v in GMM_TRAIN_DEFAULTS.items():
+                kwargs.setdefault(k, v)
+        if "task_overrides" not in given:
+            kept = {t: {k: v for k, v in ov.items() if k not in given} for t, ov in kwargs.get("task_overrides", {}).items()}
+            kwargs["task_overrides"] = {t: ov for t, ov in kept.items() if ov}
+        return cls(**kwargs)
+
+    def for_task(self, task: str) -> TrainConfig:
+        """The settings ``task``'s policy trains with: these with :attr:`task_overrides`' entry applied."""
+        ov = self.task_overrides.get(task)
+        if not ov:
+            return self
+        base = {k: v for k, v in asdict(self).items() if k != "task_overrides"}
+        if "mirror" in ov or "symmetry" in ov:  # one setting: the task's own decides
+            base.pop("mirror")
+            base.pop("symmetry")
+        return TrainConfig(**{**base, **ov})
+
+
+GMM_TRAIN_DEFAULTS: dict[str, Any] = {"symmetry": "d4", "task_overrides": {"push": {"epochs": 200}, "reach3": {"symmetry": "none"}}}
+"""Training defaults of ``bc-gmm`` with its default inputs and targets (:meth:`TrainConfig.for_policy`;
+``ardemo train``): the images under the square's symmetry group, 100 epochs; push 200 epochs;
+reach3 without images (D4 cost it 4 and 6 points on two demonstration sets, D4 with 200 epochs
+19). Issue 10's fourth round, docs/learning.md "Symmetry augmentation". The dataclass defaults
+(no symmetry, 100 epochs for every task) are what runs saved before stored."""
 
 
 @dataclass
@@ -265,16 +339,21 @@ def train_policy(
         raise LearnError(f"one policy is trained per task; got {', '.join(sorted(tasks))}.")
     task = episodes[0].task
     spec: Spec = episodes[0].spec
+    train = train.for_task(task)
+    check_symmetry(train.symmetry, policy.inputs, policy.action_space)
     obs_c, targets, grip, joints_c = _training_arrays(episodes, policy, train)
     rel = _relative_targets(spec, policy, obs_c, targets, joints_c)  # (C, M, H, J)
     j = rel.shape[-1]
-    fit_obs = obs_c[0][:, :spec.obs_dim]  # the data (not the perturbed copies)
+    n_data = obs_c.shape[0]  # the data and its perturbed copies, before any images
     if train.mirror:  # the mirror image of every copy: copies C .. 2C-1
         flip = MIRROR_Y_JOINTS if policy.action_space == "joints" else np.array([1.0, -1.0, 1.0])
-        fit_obs = np.concatenate([fit_obs, spec.mirror_y(fit_obs)])
         obs_c = np.concatenate([obs_c, spec.mirror_y(obs_c)])
         rel = np.concatenate([rel, rel * flip])
-    norm = Normalization.fit(fit_obs, rel[:, :, 0, :].reshape(-1, j), spec)
+    elif train.symmetry in ("c4", "d4"):  # copies k*C .. k*C+C-1: the images under element k
+        obs_c, rel = augment(spec, obs_c, rel, train.symmetry)
+    fit = slice(None) if train.symmetry_norm == "augmented" else slice(0, n_data)
+    fit_obs = obs_c[fit][::n_data, :, :spec.obs_dim].reshape(-1, spec.obs_dim)  # the data (not the perturbed copies), each image
+    norm = Normalization.fit(fit_obs, rel[fit, :, 0, :].reshape(-1, j), spec)
     extra = obs_c.shape[2] - spec.obs_dim  # phase flags (0/1): not scaled
     norm.obs_mean = np.concatenate([norm.obs_mean, np.zeros(extra)])
     norm.obs_std = np.concatenate([norm.obs_std, np.ones(extra)])
@@ -397,6 +476,8 @@ def train_run(
     require_torch()  # before minutes of replays, not after
     policy = policy or PolicyConfig()
     train = train or TrainConfig()
+    for t in [None, *train.task_overrides]:
+        check_symmetry((train if t is None else train.for_task(t)).symmetry, policy.inputs, policy.action_space)
     out = _prepare_out(Path(out))
     ds = Dataset.open(Path(dataset))
     summary = ""
@@ -414,8 +495,9 @@ def train_run(
         first = describe_drops(drops[:1])[0]
         raise LearnError(f"none of the {len(ids)} episodes of {ds.path} replays successfully, so there is nothing to train on (e.g. {first}).")
     config = {
-        "command": shlex.join(["ardemo", "train", str(ds.path), "--out", str(out), "--policy", policy.kind, "--epochs", str(train.epochs),
-                               "--seed", str(train.seed), "--action-space", policy.action_space, "--inputs", policy.inputs]
+        "command": shlex.join(["ardemo", "train", str(ds.path), "--out", str(out), "--policy", policy.kind]
+                              + _flag("--epochs", train.epochs, train, ("epochs",)) + _flag("--symmetry", train.symmetry, train, ("symmetry", "mirror"))
+                              + ["--seed", str(train.seed), "--action-space", policy.action_space, "--inputs", policy.inputs]
                               + (["--accepted-only"] if accepted_only else [])),
         "dataset": str(Path(ds.path).resolve()), "accepted_only": accepted_only, "task": task, "ids": list(ids),
         "drops": [asdict(d) for d in drops], "selection": summary,
@@ -423,6 +505,13 @@ def train_run(
     reports = train_episodes(episodes, out, policy, train, config=config, progress=progress)
     files = [out / CONFIG_FILE, out / LOG_FILE] + [out / f"{r.task}.pt" for r in reports]
     return TrainReport(run=out, tasks=reports, drops=drops, selection_summary=summary, files=files, build_seconds=build_s)
+
+
+def _flag(flag: str, value: Any, train: TrainConfig, fields: tuple[str, ...]) -> list[str]:
+    """``[flag, value]`` for the run's command line, or nothing where a task's own setting of
+    ``fields`` differs (``ardemo train`` then uses the policy's per-task defaults)."""
+    per_task = any(f in ov for ov in train.task_overrides.values() for f in fields)
+    return [] if per_task else [flag, str(value)]
 
 
 def read_config(path: str | os.PathLike[str]) -> dict[str, Any]:
