@@ -7,7 +7,8 @@ when the stock judge is first used, quietly (see :mod:`ardemo.sim.stock`).
 The modules form a DAG, lowest first (no import inside a function hides an arrow): ``scene``;
 ``criteria`` (success bookkeeping, ordered waypoint arrivals) and ``render`` (offscreen
 renderer); ``stock`` (the gymnasium-robotics judge) and ``env`` (the gymnasium envs); ``replay``
-(one episode, both judges); ``video``; ``batch`` (whole datasets). ``scripted`` needs only
+(one episode, both judges); ``observe`` (the block's pose during a replay: the re-aiming
+demonstrator's eyes); ``video``; ``batch`` (whole datasets). ``scripted`` needs only
 ``scene``.
 """
 
