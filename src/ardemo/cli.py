@@ -6,7 +6,7 @@ stderr and exit code 1.
 
 from __future__ import annotations
 
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Optional
 
@@ -93,8 +93,6 @@ def synth(
     start = len(ds.ids(task=task))
     config = DemonstratorConfig(noise=not no_noise) if no_noise else DemonstratorConfig()
     from .review import QualityAssessor, assess_take, load_rules
-
-    from contextlib import ExitStack
 
     rules = load_rules(ds.path)
     closed_loop = []
