@@ -209,3 +209,41 @@ def test_headset_page_records_the_hand_path(server, browser, tmp_path):
     # Tracking loss is marked in the recording.
     assert (~ep.tracked).sum() >= 2
     assert np.all(np.isnan(ep.pinch[~ep.tracked]))
+
+
+def test_page_skips_a_frame_by_the_age_of_its_oldest_unanswered_one(server, browser):
+    """The page's send rule: frames go on while the oldest unanswered one is younger than
+    ``SEND_WINDOW_MS`` (150 ms), however many are unanswered up to ``MAX_IN_FLIGHT`` (32).
+
+    Unanswered frames are put into the page's own table (seqs the server never answers, with the
+    send times each case needs), and the real XR loop then decides on the next frames: 5 young
+    ones must not stop it (the old rule, 3 frames, would have skipped), one 1 s old must, and 32
+    young ones must."""
+    h = HeadsetDriver(new_context(browser), server.info.headset_url)
+    h.wait_ready()
+    assert h.enter_xr() == "immersive-ar"
+    h.set_hand(tuple(P0))
+    h.settle()
+
+    def unanswered(n: int, age_ms: float) -> None:  # n frames sent age_ms ago (negative: later)
+        h.js("([n, age]) => { const m = window.__ardemo.inFlight; m.clear();"
+             " for (let k = 0; k < n; k++) m.set(1e12 + k, performance.now() - age); }", [n, age_ms])
+
+    def after_frames(n: int = 4) -> dict:
+        s0 = h.stats()
+        h.wait(f"window.__ardemo.stats.xrFrames >= {s0['xrFrames'] + n}")
+        s1 = h.stats()
+        return {k: s1[k] - s0[k] for k in ("sent", "skipped", "untracked")}
+
+    unanswered(5, -60_000.0)  # young for the whole check
+    d = after_frames()
+    assert d["sent"] >= 3 and d["skipped"] == 0, d
+    unanswered(1, 1000.0)
+    d = after_frames()
+    assert d["sent"] == 0 and d["skipped"] >= 3, d
+    unanswered(32, -60_000.0)
+    d = after_frames()
+    assert d["sent"] == 0 and d["skipped"] >= 3, d
+    h.js("window.__ardemo.inFlight.clear()")
+    d = after_frames()
+    assert d["sent"] >= 3 and d["skipped"] == 0, d

@@ -1,17 +1,21 @@
 """Witnesses of a server process's own stalls: garbage collections and GIL / scheduling holds.
 
-A frame waits for everything else its process does: a 40 ms pause of the server process or of a
-capture worker delays every headset there and makes a 60 Hz headset skip a frame (it keeps at
-most 3 unanswered). These watchers name such pauses in the log (logger ``ardemo.server``, a
-warning each, with the Unix time), so a skipped frame can be traced to its process and cause:
+A frame waits for everything else its process does: a pause of the server process or of a
+capture worker delays every headset there, and one past the page's send window (150 ms since the
+oldest unanswered frame; until 2026-12-17 3 frames, 50 ms at 60 Hz) makes it skip frames. These
+watchers name such pauses in the log (logger ``ardemo.server``, a warning each, with the Unix
+time), so a skipped frame can be traced to its process and cause:
 
 * :class:`GcPauseWatch` times every garbage collection (``gc.callbacks``, ~1 us each) and logs
   those over :data:`GC_SLOW_MS`. Always on once a process is set up (:func:`watch_stalls`).
 * :class:`HoldWatch` is a thread that sleeps :data:`HOLD_TICK_S` at a time and logs every
   wake-up more than ``ARDEMO_STALL_WATCH_MS`` late: it needs the GIL to wake, so it sees a thread
   that kept the GIL (a long computation, a C call that does not release it), a process the
-  kernel did not run, and a page fault on the way. Off unless that environment variable is set
-  (~200 wake-ups a second cost ~1 % of a core); ``bench/live_load.py`` sets it.
+  kernel did not run, and a page fault on the way. Off unless that environment variable is set.
+  It is a diagnostic, not free: ~200 wake-ups a second cost a few % of a core, and each one takes
+  the GIL from the busy threads, so it lengthens the very tail it watches (16 headsets for 60 s,
+  2026-12-17: p99 21-82 ms with it, 12-13 ms without). ``bench/live_load.py --stall-watch``
+  sets it.
 """
 
 from __future__ import annotations

@@ -10,7 +10,8 @@
 //
 // Testing: ?emulate=quest3 loads Meta's IWER from the server's node_modules as the WebXR runtime
 // (an emulated Quest 3 with tracked hands) and exposes it as window.__iwer. Without the flag IWER
-// is never loaded. window.__ardemo exposes the page state (read-only use) for tests and debugging.
+// is never loaded. window.__ardemo exposes the page state for tests and debugging (read only, but
+// for one test that seeds inFlight, the table the send rule reads).
 import * as THREE from 'three';
 import {
   COLORS, Label, Session, VirtualGripper, loadTwin, matrixFromRows, query, sceneMarkers,
@@ -28,7 +29,13 @@ const JOINTS = [
 ];
 const THUMB_TIP = 4;
 const INDEX_TIP = 9;
-const MAX_IN_FLIGHT = 3; // frames sent but not yet answered; beyond that a frame is skipped
+// A frame is skipped (not sent, not recorded) while the oldest unanswered one is older than
+// SEND_WINDOW_MS, or MAX_IN_FLIGHT are unanswered. The window is a time, not a frame count: the XR
+// loop runs at 60-120 Hz, and a Wi-Fi round trip or a pause of the server's machine can pass 50 ms;
+// frames within the window wait on the socket and are recorded when answered instead of lost.
+// (Until 2026-12-17 the rule was 3 frames, 25-50 ms: every such pause cost samples.)
+const SEND_WINDOW_MS = 150;
+const MAX_IN_FLIGHT = 32; // a guard on the queue; at 60-120 Hz the window binds first
 const PINCH_PRESS = 0.015; // m: thumb–index distance that counts as a pinch (button press)
 const PINCH_RELEASE = 0.03; // m: distance that re-arms the pinch
 const BUTTON_REACH = 0.07; // m: pinch point within this of a button presses it
@@ -213,6 +220,11 @@ function sameJoints(a, b) {
   if (a === null || a.length !== b.length) return false;
   for (let i = 0; i < a.length; i++) if (a[i] !== b[i]) return false;
   return true;
+}
+
+function oldestUnansweredMs(now) {
+  for (const sentAt of app.inFlight.values()) return now - sentAt; // a Map keeps insertion (= seq) order
+  return 0;
 }
 
 function onFeedback(msg) {
@@ -503,7 +515,7 @@ function streamFrame(time, frame) {
     app.stats.untracked += 1;
   }
   if (!app.connected) return;
-  if (app.inFlight.size >= MAX_IN_FLIGHT) {
+  if (app.inFlight.size >= MAX_IN_FLIGHT || oldestUnansweredMs(performance.now()) > SEND_WINDOW_MS) {
     app.stats.skipped += 1;
     return;
   }
