@@ -11,6 +11,9 @@ source demonstrations everywhere) into learning data (judge replay, 25 Hz), trai
 (evaluation seed 1000, never a training scene). Then a learning curve: the ``paper`` variant with
 5/10/25/50 demonstrations. Results are cached per job under ``--out`` (a rerun resumes; delete a
 file to redo it); ``--report-only`` prints the tables and writes the plots from the cache.
+``--eval-seed S`` is the held-out check: the same trained runs evaluated on 50 other scenes
+(results in ``results-eval<S>/``, tables only). The bench's own scenes were the tuning slice of
+four rounds of learning work, so report a held-out seed beside them.
 
 Prints success mean ± spread (min-max over the seeds) per task, variant and policy, the ratio
 of each variant's success to raw's (the baseline, measured in this same run), and the training
@@ -224,8 +227,16 @@ def job_key(variant: str, task: str, policy: str, seed: int, n: int) -> str:
     return f"{variant}-{task}-{policy}-s{seed}-n{n}"
 
 
-def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, epochs: int, eval_episodes: int = EVAL_EPISODES) -> dict:
-    """Train one policy and evaluate it; the result dict is also written to results/<key>.json."""
+def results_dir(out: Path, eval_seed: int = EVAL_SEED) -> Path:
+    """Where the results evaluated on ``eval_seed``'s scenes go: ``results/`` for the bench's own
+    scenes, ``results-eval<seed>/`` for others (held-out checks of the same trained runs)."""
+    return out / ("results" if eval_seed == EVAL_SEED else f"results-eval{eval_seed}")
+
+
+def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, epochs: int, eval_episodes: int = EVAL_EPISODES,
+            eval_seed: int = EVAL_SEED) -> dict:
+    """Train one policy (or reuse its trained run under runs/<key>) and evaluate it on
+    ``eval_seed``'s scenes; the result dict is also written to ``results_dir(out, eval_seed)/<key>.json``."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from ardemo.learn.evaluate import evaluate, success_rate
     from ardemo.learn.train import train_episodes
@@ -233,29 +244,35 @@ def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, e
     outp = Path(out)
     key = job_key(variant, task, policy, seed, n)
     eps, drops = learning_data(outp, variant, task, n)
-    (outp / "results").mkdir(parents=True, exist_ok=True)
+    res_dir = results_dir(outp, eval_seed)
+    res_dir.mkdir(parents=True, exist_ok=True)
     if not eps:  # every replay failed: nothing to train on, a finding of its own
         res = {"key": key, "variant": variant, "task": task, "policy": policy, "seed": seed, "n_demos": n, "epochs": epochs,
                "train_episodes": 0, "dropped": len(drops), "success": None, "reasons": sorted({d.reason for d in drops})[:3]}
-        (outp / "results" / f"{key}.json").write_text(json.dumps(res))
+        (res_dir / f"{key}.json").write_text(json.dumps(res))
         return res
     run = outp / "runs" / key
-    t0 = time.perf_counter()
     own = VARIANT_POLICIES.get(policy, ("", {}, {}))[2]  # a named setting's own epochs win over --epochs
     pol_cfg, train_cfg = policy_settings(policy, train_kw={"seed": seed, **({} if "epochs" in own else {"epochs": epochs})})
-    reports = train_episodes(eps, run, pol_cfg, train_cfg,
-                             config={"bench": key, "ids": [e.id for e in eps]})
-    train_s = time.perf_counter() - t0
+    trained = results_dir(outp) / f"{key}.json"
+    if eval_seed != EVAL_SEED and (run / f"{task}.pt").exists() and trained.exists():
+        # a held-out check: the run trained for the bench's own scenes, evaluated elsewhere
+        train_info = {k: json.loads(trained.read_text()).get(k) for k in ("epochs", "samples", "final_loss", "train_s", "train_step_s")}
+    else:
+        t0 = time.perf_counter()
+        reports = train_episodes(eps, run, pol_cfg, train_cfg,
+                                 config={"bench": key, "ids": [e.id for e in eps]})
+        train_info = {"epochs": train_cfg.epochs, "samples": reports[0].samples, "final_loss": reports[0].final_loss,
+                      "train_s": time.perf_counter() - t0, "train_step_s": reports[0].seconds}
     t0 = time.perf_counter()
-    rows = evaluate(run, task, episodes=eval_episodes, seed=EVAL_SEED)
+    rows = evaluate(run, task, episodes=eval_episodes, seed=eval_seed)
     eval_s = time.perf_counter() - t0
     res = {
-        "key": key, "variant": variant, "task": task, "policy": policy, "seed": seed, "n_demos": n, "epochs": train_cfg.epochs,
-        "train_episodes": len(eps), "dropped": len(drops), "samples": reports[0].samples, "final_loss": reports[0].final_loss,
-        "train_s": train_s, "train_step_s": reports[0].seconds, "eval_s": eval_s, "eval_episodes": eval_episodes, "success": success_rate(rows),
-        "final_distance_mean": float(np.mean([r.final_distance for r in rows])), "rows": [r.to_dict() for r in rows],
+        "key": key, "variant": variant, "task": task, "policy": policy, "seed": seed, "n_demos": n, **train_info,
+        "train_episodes": len(eps), "dropped": len(drops), "eval_s": eval_s, "eval_episodes": eval_episodes, "eval_seed": eval_seed,
+        "success": success_rate(rows), "final_distance_mean": float(np.mean([r.final_distance for r in rows])), "rows": [r.to_dict() for r in rows],
     }
-    (outp / "results" / f"{key}.json").write_text(json.dumps(res))
+    (res_dir / f"{key}.json").write_text(json.dumps(res))
     return res
 
 
@@ -273,8 +290,9 @@ def all_jobs(grid_seeds=SEEDS, policies=POLICIES, tasks=TASKS) -> list[tuple[str
     return jobs
 
 
-def load_results(out: Path) -> list[dict]:
-    return [json.loads(p.read_text()) for p in sorted((out / "results").glob("*.json"))] if (out / "results").exists() else []
+def load_results(out: Path, eval_seed: int = EVAL_SEED) -> list[dict]:
+    d = results_dir(out, eval_seed)
+    return [json.loads(p.read_text()) for p in sorted(d.glob("*.json"))] if d.exists() else []
 
 
 def _stats(vals: list[float]) -> str:
@@ -302,12 +320,13 @@ def _markdown(table) -> str:
     return "\n".join(lines) + "\n"
 
 
-def report(out: Path, plots: Path | None, markdown: Path | None = None) -> None:
+def report(out: Path, plots: Path | None, markdown: Path | None = None, eval_seed: int = EVAL_SEED) -> None:
     from rich.console import Console
     from rich.table import Table
 
     console = Console(width=200)
-    every = load_results(out)
+    every = load_results(out, eval_seed)
+    scenes = f"{EVAL_EPISODES} eval scenes" + ("" if eval_seed == EVAL_SEED else f" of eval seed {eval_seed} (held out)")
     res = [r for r in every if r["success"] is not None]  # trained and evaluated
     no_data = {(r["variant"], r["task"], r["n_demos"]) for r in every if r["success"] is None}
     grid = [r for r in res if r["n_demos"] == N_DEMOS]
@@ -316,7 +335,7 @@ def report(out: Path, plots: Path | None, markdown: Path | None = None) -> None:
     def sel(rs, **kw):
         return [r for r in rs if all(r[k] == v for k, v in kw.items())]
 
-    table = Table(title=f"closed-loop success, {N_DEMOS} demonstrations per task, {EVAL_EPISODES} eval scenes, mean (min-max over seeds)")
+    table = Table(title=f"closed-loop success, {N_DEMOS} demonstrations per task, {scenes}, mean (min-max over seeds)")
     table.add_column("task")
     table.add_column("policy")
     for v in VARIANTS:
@@ -334,7 +353,7 @@ def report(out: Path, plots: Path | None, markdown: Path | None = None) -> None:
             table.add_row(task, pol, *cells, ratio)
     console.print(table)
 
-    t2 = Table(title="learning curve: paper (processed) demonstrations")
+    t2 = Table(title=f"learning curve: paper (processed) demonstrations, {scenes}")
     t2.add_column("task")
     t2.add_column("policy")
     for n in CURVE:
@@ -448,6 +467,9 @@ def main() -> None:
     ap.add_argument("--watch", choices=("raw", "paper"), default="raw", help="with --re-aim: replay the raw recording or its paper-processed version to see the block")
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma list of tasks to prepare and run")
     ap.add_argument("--eval-episodes", type=int, default=EVAL_EPISODES, help="evaluation scenes per policy (the first N of the 50)")
+    ap.add_argument("--eval-seed", type=int, default=EVAL_SEED,
+                    help=f"seed of the evaluation scenes (default {EVAL_SEED}, the bench's own); another seed is a held-out check: trained runs are reused, "
+                         "results go to results-eval<seed>/ and the tables and plots are of those")
     args = ap.parse_args()
     out = args.out
     tasks = tuple(t for t in args.tasks.split(",") if t)
@@ -475,7 +497,7 @@ def main() -> None:
                 learning_data(out, v, task, N_DEMOS)
         print(f"data ready ({time.perf_counter() - t0:.0f} s)", flush=True)
         if not args.data_only:
-            done = {r["key"] for r in load_results(out)}
+            done = {r["key"] for r in load_results(out, args.eval_seed)}
             policies = tuple(p for p in args.policies.split(",") if p)
             unknown = set(policies) - set(POLICIES + EXTRA_POLICIES)
             if unknown:
@@ -485,7 +507,7 @@ def main() -> None:
                 jobs = [j for j in jobs if any(s in job_key(*j) for s in args.only.split(",") if s)]  # "" would match every key
             t0 = time.perf_counter()
             with ProcessPoolExecutor(max_workers=args.workers) as pool:
-                futs = {pool.submit(run_job, str(out), *j, args.epochs, args.eval_episodes): j for j in jobs}
+                futs = {pool.submit(run_job, str(out), *j, args.epochs, args.eval_episodes, args.eval_seed): j for j in jobs}
                 for k, f in enumerate(as_completed(futs), 1):
                     r = f.result()
                     if r["success"] is None:
@@ -493,7 +515,7 @@ def main() -> None:
                         continue
                     print(f"[{k}/{len(jobs)} {time.perf_counter() - t0:.0f} s] {r['key']}: success {100 * r['success']:.0f} %, "
                           f"train {r['train_s']:.1f} s, eval {r['eval_s']:.1f} s", flush=True)
-    report(out, args.plots, args.markdown)
+    report(out, args.plots if args.eval_seed == EVAL_SEED else None, args.markdown, args.eval_seed)  # the docs' plots are of the bench's scenes
 
 
 if __name__ == "__main__":
