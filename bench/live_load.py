@@ -3,10 +3,14 @@
 Starts the real server (``ardemo.server.runner.LiveServer``, the code ``ardemo serve`` runs) in a
 subprocess with a fresh dataset, connects ``--sessions`` clients written from ``docs/protocol.md``
 that each say hello, open a take (unless ``--no-record``) and offer one hand frame every 1/60 s for
-``--seconds``, with the hand moving through the Fetch's reachable workspace. Like the headset page,
-a client keeps at most ``--max-in-flight`` (3) frames unanswered and skips a frame beyond that.
-Each reply is matched to its frame by ``seq``. Prints frames offered / sent / skipped /
-unanswered, the p50 / p99 / max frame -> reply latency, the CPU the server and the client used, and
+``--seconds``: the hand of a synthetic demonstration of reach3, push or pick_place (``--hand demo``,
+what a headset emits for the task) or, as before 2026-12-17, a blob of random joints circling in
+front of the robot (``--hand blob``). Like the headset page,
+a client skips a frame while its oldest unanswered frame is older than ``--window-ms`` (150) or
+``--max-in-flight`` (32) are unanswered; the table also counts the frames due while 3 or more
+were unanswered, which the page's rule until 2026-12-17 (at most 3 unanswered) skipped. Each
+reply is matched to its frame by ``seq``. Prints frames offered / sent / skipped / unanswered,
+the p50 / p99 / max frame -> reply latency, the CPU the server and the client used, and
 the RSS of the server and its workers over the stream (sampled every 30 s; growth = end of the
 stream - start, before the takes are finalized).
 
@@ -14,7 +18,8 @@ Where a skipped frame comes from: the slowest replies and the skipped frames by 
 session; for each skip, which sessions were slow just before it (one session: its connection;
 those of one worker: that worker; all: the event loop, the client or the machine); the server's
 own stall log (``ardemo.server.stalls``: every process holding its GIL or not running for more
-than ``HOLD_MS``, slow garbage collections; the bench sets ``ARDEMO_STALL_WATCH_MS``); the load
+than ``HOLD_MS`` with ``--stall-watch``, which sets ``ARDEMO_STALL_WATCH_MS``, off by default
+because the watcher itself costs the server latency; slow garbage collections always); the load
 client's own event-loop holds; major page faults of the server and of the client; and two
 witnesses of the machine: a probe process that only sleeps and the CPU time the hypervisor stole.
 
@@ -33,9 +38,12 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import functools
+import gc
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -53,7 +61,9 @@ from rich.table import Table
 
 HZ = 60.0
 TARGET_P99_MS = 20.0
-MAX_IN_FLIGHT = 3
+WINDOW_MS = 150.0  # the page's rule: a frame is skipped when the oldest unanswered one is older than this
+MAX_IN_FLIGHT = 32  # the page's cap on unanswered frames (a guard; at 60 Hz the window binds first)
+OLD_MAX_IN_FLIGHT = 3  # the page's rule before 2026-12-17: at most 3 frames unanswered (50 ms at 60 Hz)
 RSS_EVERY_S = 30.0
 SLOW_MS = 50.0  # replies slower than this are listed with their time and session (where stalls come from)
 TICK = os.sysconf("SC_CLK_TCK")
@@ -112,9 +122,46 @@ def cpu_pressure_us() -> int | None:
         return None
 
 
-def frame_payloads(session: int, n: int) -> list[str]:
-    """``n`` frame messages of a hand circling in the reachable workspace (headset frame,
-    default calibration: the robot 1 m ahead), with a ``{seq}``/``{t}`` to fill in."""
+HANDS = ("demo", "blob")
+DEMO_TASKS = ("reach3", "push", "pick_place")
+
+
+@functools.lru_cache(maxsize=None)
+def frame_payloads(session: int, hand: str = "demo") -> tuple[str, ...]:
+    """One cycle of frame messages for a session, with a ``{seq}``/``{t}`` to fill in.
+
+    ``demo``: the hand frames of a synthetic demonstration (``ardemo.demonstrator``: what a
+    headset emits for a task, tracking dropouts included; session i plays task i % 3 from seed
+    500 + i), moved into the headset frame of the server's default calibration, played forwards
+    and back. ``blob``: the bench's hand before 2026-12-17, 25 random joints circling 0.6 m in
+    front of the robot (reached: 0.01 mm median error; ~25 % more IK time per frame than the
+    demonstrations), not a person's hand."""
+    if hand == "blob":
+        return tuple(_blob_payloads(session, int(HZ * 8)))
+    from ardemo.demonstrator import DemonstratorConfig, sample_and_synthesize
+    from ardemo.hands.calibration import default_headset_calibration
+    from ardemo.transforms import mat_to_quat, quat_mul
+
+    demo = sample_and_synthesize(DEMO_TASKS[session % len(DEMO_TASKS)], 500 + session, DemonstratorConfig())
+    T = np.linalg.inv(default_headset_calibration().T_base_headset) @ np.asarray(demo.calibration)  # demo headset -> default headset
+    q_T = mat_to_quat(T[:3, :3])
+    order = list(range(len(demo.frames))) + list(range(len(demo.frames) - 2, 0, -1))
+    cache: dict[int, str] = {}
+    for k in set(order):
+        f = demo.frames[k]
+        if not f.tracked:
+            cache[k] = '{"type":"frame","seq":%d,"t":%.6f,"hand":{"handedness":"right","tracked":false}}'
+            continue
+        pos = f.positions @ T[:3, :3].T + T[:3, 3]
+        quat = quat_mul(np.broadcast_to(q_T, (len(pos), 4)), f.orientations)  # w, x, y, z
+        rows = [[round(float(v), 5) for v in p] + [round(float(v), 6) for v in (q[1], q[2], q[3], q[0])] for p, q in zip(pos, quat)]
+        hand_json = json.dumps({"handedness": "right", "tracked": True, "joints": rows}, separators=(",", ":"))
+        cache[k] = '{"type":"frame","seq":%d,"t":%.6f,"hand":' + hand_json + "}"
+    return tuple(cache[k] for k in order)
+
+
+def _blob_payloads(session: int, n: int) -> list[str]:
+    """The ``blob`` hand (see :func:`frame_payloads`)."""
     rng = np.random.default_rng(session)
     base = rng.normal(0.0, 0.025, (25, 3)) + [0.0, 0.0, 0.08]
     out = []
@@ -196,8 +243,9 @@ def rss_mib(pid: int) -> float:
     return total
 
 
-async def run_session(url: str, idx: int, seconds: float, record: bool, start: "Start", result: dict, max_in_flight: int) -> None:
-    payloads = frame_payloads(idx, int(HZ * 8))
+async def run_session(url: str, idx: int, seconds: float, record: bool, start: "Start", result: dict, max_in_flight: int, window_ms: float,
+                      hand: str = "demo") -> None:
+    payloads = frame_payloads(idx, hand)
     sent: dict[int, float] = {}
     lat: list[float] = []
     sent_at: list[float] = []  # s into the stream each answered frame was sent (same order as lat)
@@ -208,6 +256,11 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
     slow: list[tuple[float, int, float, float]] = []  # (s into the stream, session, latency ms, server ms) over SLOW_MS
     skip_at: list[float] = []  # s into the stream of each skipped frame
     skips: list[tuple[float, int]] = []  # (s into the stream, session) of each skipped frame
+    n_frames = int(seconds * HZ)
+    # per frame due: frames unanswered, ms since the oldest of them was sent (arrays: no objects
+    # for the client's garbage collector to walk; a list of 576,000 tuples held its loop ~0.1 s)
+    ahead_n = np.zeros(n_frames, dtype=np.int16)
+    ahead_ms = np.zeros(n_frames, dtype=np.float32)
     stream_t0 = 0.0
     async with websockets.connect(url, max_size=None, ping_interval=None, open_timeout=120) as ws:
         await ws.send(json.dumps({"type": "hello", "protocol": 1, "client": "headset", "device": f"bench-{idx}"}))
@@ -223,7 +276,6 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
             while json.loads(await ws.recv())["type"] != "record_state":
                 pass
         done_sending = asyncio.Event()
-        n_frames = int(seconds * HZ)
 
         async def receiver() -> None:
             nonlocal errors, lost
@@ -265,7 +317,10 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
             delay = due - time.perf_counter()
             if delay > 0:
                 await asyncio.sleep(delay)
-            if len(sent) >= max_in_flight:  # the page's rule: never more than 3 frames unanswered
+            now = time.perf_counter()
+            oldest_ms = 1e3 * (now - next(iter(sent.values()))) if sent else 0.0
+            ahead_n[i], ahead_ms[i] = len(sent), oldest_ms
+            if len(sent) >= max_in_flight or (window_ms > 0 and oldest_ms > window_ms):  # the page's rule
                 skipped += 1
                 skip_at.append(time.perf_counter() - stream_t0)
                 skips.append((skip_at[-1], idx))
@@ -284,7 +339,7 @@ async def run_session(url: str, idx: int, seconds: float, record: bool, start: "
             except asyncio.TimeoutError:
                 pass
     result.update(offered=n_frames, sent=n_frames - skipped, skipped=skipped, answered=len(lat), dropped=len(sent) + lost, latencies=lat, sent_at=sent_at, server_ms=server_ms,
-                  errors=errors, slow=slow, skip_at=skip_at, skips=skips)
+                  errors=errors, slow=slow, skip_at=skip_at, skips=skips, ahead_n=ahead_n, ahead_ms=ahead_ms)
 
 
 class Start:
@@ -300,6 +355,8 @@ class Start:
         self.waiting += 1
         if self.waiting == self.n:
             await asyncio.sleep(1.0)  # let the server settle (flushes, GC) after the warm-up
+            gc.collect()
+            gc.freeze()  # the client's set-up heap stays out of its collections during the stream
             self.at = time.perf_counter() + 0.2
             if self.on_start is not None:
                 self.on_start(self.at)
@@ -315,12 +372,13 @@ class Start:
             self.on_streamed = None
 
 
-async def load(url: str, sessions: int, seconds: float, record: bool, max_in_flight: int, on_start=None, on_streamed=None) -> list[dict]:
+async def load(url: str, sessions: int, seconds: float, record: bool, max_in_flight: int, window_ms: float, hand: str = "demo",
+               on_start=None, on_streamed=None) -> list[dict]:
     results = [dict() for _ in range(sessions)]
     start = Start(sessions, on_start, on_streamed)
     holds: list[tuple[float, float]] = []
     watch = asyncio.create_task(watch_client_loop(holds))
-    await asyncio.gather(*(run_session(url, i, seconds, record, start, results[i], max_in_flight) for i in range(sessions)))
+    await asyncio.gather(*(run_session(url, i, seconds, record, start, results[i], max_in_flight, window_ms, hand) for i in range(sessions)))
     watch.cancel()
     results[0]["holds"] = [(t - start.at, ms) for t, ms in holds if start.at and t >= start.at]
     return results
@@ -459,12 +517,14 @@ def server_stalls(ds: str, t0: float, t1: float) -> list[tuple[float, str, float
     return out
 
 
-def start_server(workers: int, switch: float, processes: int, src: str | None = None) -> tuple[subprocess.Popen, int, str]:
+def start_server(workers: int, switch: float, processes: int, src: str | None = None, stall_watch: bool = False) -> tuple[subprocess.Popen, int, str]:
     ds = tempfile.mkdtemp(prefix="ardemo-bench-") + "/ds"
     env = dict(os.environ)
     if src:
         env["PYTHONPATH"] = str(Path(src) / "src") + os.pathsep + env.get("PYTHONPATH", "")
-    env["ARDEMO_STALL_WATCH_MS"] = str(HOLD_MS)  # the server's processes log their own holds (ardemo.server.stalls)
+    env.pop("ARDEMO_STALL_WATCH_MS", None)
+    if stall_watch:
+        env["ARDEMO_STALL_WATCH_MS"] = str(HOLD_MS)  # the server's processes log their own holds (ardemo.server.stalls)
     log = open(ds[: -len("/ds")] + "/server.log", "w")
     proc = subprocess.Popen([sys.executable, "-c", SERVER_CODE, ds, str(workers), str(switch), str(processes)], stdout=subprocess.PIPE, stderr=log, text=True, env=env)
     log.close()
@@ -476,8 +536,9 @@ def start_server(workers: int, switch: float, processes: int, src: str | None = 
 
 
 def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: float = 0.0, processes: int = -1, src: str | None = None,
-            max_in_flight: int = MAX_IN_FLIGHT) -> dict:
-    proc, port, ds = start_server(workers, switch, processes, src)
+            max_in_flight: int = MAX_IN_FLIGHT, window_ms: float = WINDOW_MS, hand: str = "demo", stall_watch: bool = False,
+            keep: bool = False) -> dict:
+    proc, port, ds = start_server(workers, switch, processes, src, stall_watch)
     try:
         url = f"ws://127.0.0.1:{port}/ws"
         marks: dict[str, float] = {}
@@ -511,7 +572,7 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         faulter = FaultSampler(proc.pid)
         faulter.start()
         try:
-            res = run_client(load(url, sessions, seconds, record, max_in_flight, on_start, on_streamed))
+            res = run_client(load(url, sessions, seconds, record, max_in_flight, window_ms, hand, on_start, on_streamed))
         finally:
             t0 = marks.get("unix0", 0.0)
             stalls = stop_probe(probe, t0, t0 + seconds)
@@ -528,7 +589,9 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         except subprocess.TimeoutExpired:
             proc.kill()
     lat = np.concatenate([np.asarray(r["latencies"]) for r in res]) * 1000.0 if res else np.zeros(0)
-    return {
+    ahead_n = np.concatenate([r["ahead_n"] for r in res]) if res else np.zeros(0)
+    ahead_ms = np.concatenate([r["ahead_ms"] for r in res]) if res else np.zeros(0)
+    result = {
         "sessions": sessions,
         "seconds": seconds,
         "offered": sum(r["offered"] for r in res),
@@ -560,7 +623,18 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         "slow": sorted(x for r in res for x in r["slow"]),
         "skip_at": sorted(x for r in res for x in r["skip_at"]),
         "skips": sorted(x for r in res for x in r["skips"]),
+        # frames due while OLD_MAX_IN_FLIGHT or more were unanswered: what the old 3-frame rule would
+        # have skipped (an estimate when the window is wider: frames it skips are not sent, so fewer
+        # are in flight after them), and those due with the oldest unanswered older than 50/100/150 ms
+        "old_rule_skips": int(np.sum(ahead_n >= OLD_MAX_IN_FLIGHT)),
+        "older_than": {ms: int(np.sum(ahead_ms > ms)) for ms in (50.0, 100.0, 150.0)},
+        "window_ms": window_ms,
+        "max_in_flight": max_in_flight,
     }
+    if not keep:  # a 10-minute run at 16 headsets leaves ~0.5 GB of takes
+        shutil.rmtree(ds[: -len("/ds")], ignore_errors=True)
+        result["dataset"] = None
+    return result
 
 
 def outliers(r: dict, top: int = 8) -> str:
@@ -659,7 +733,7 @@ def skip_context(r: dict, t: float) -> str:
 
 def _row(r: dict) -> list[str]:
     return [
-        str(r["sessions"]), str(r["offered"]), str(r["skipped"]), str(r["dropped"]), f"{r['p50']:.2f}", f"{r['p99']:.2f}", f"{r['max']:.1f}",
+        str(r["sessions"]), str(r["offered"]), str(r["skipped"]), str(r["old_rule_skips"]), str(r["dropped"]), f"{r['p50']:.2f}", f"{r['p99']:.2f}", f"{r['max']:.1f}",
         f"{r['server_cpu']:.0f}", f"{r['cpu_ms_per_frame']:.2f}", f"{r['client_cpu']:.0f}", f"{r['rss_growth']:+.0f}", f"{r['cpu_stall']:.0f}",
     ]
 
@@ -670,17 +744,18 @@ def holds(r: dict) -> bool:
 
 def probe_only(seconds: float) -> None:
     """The machine's own stalls, with nothing of ardemo running: the probe alone for ``seconds``.
-    A stall longer than the page's window (``MAX_IN_FLIGHT`` frames at 60 Hz) skips a frame of
-    any server, so this is the floor under the 10-minute goal on this machine."""
+    A stall longer than the page's window (``WINDOW_MS``; before 2026-12-17 ``OLD_MAX_IN_FLIGHT``
+    frames at 60 Hz) skips a frame of any server, so this is the floor under the 10-minute goal on
+    this machine."""
     probe = start_probe()
     t0 = time.time()
     time.sleep(seconds)
     stalls = stop_probe(probe, t0, t0 + seconds)
-    window_ms = 1e3 * MAX_IN_FLIGHT / 60.0
-    longer = [ms for _, ms in stalls if ms > window_ms]
+    old_ms = 1e3 * OLD_MAX_IN_FLIGHT / HZ
     worst = ", ".join(f"t={at:.1f} s {ms:.0f} ms" for at, ms in sorted(stalls, key=lambda x: -x[1])[:8])
-    print(f"probe alone for {seconds:g} s: {len(stalls)} stalls over {PROBE_MS:g} ms, {len(longer)} over {window_ms:.0f} ms "
-          f"(the page's {MAX_IN_FLIGHT} unanswered frames at 60 Hz); worst: {worst or 'none'}")
+    print(f"probe alone for {seconds:g} s: {len(stalls)} stalls over {PROBE_MS:g} ms, {sum(ms > old_ms for _, ms in stalls)} over {old_ms:.0f} ms "
+          f"(the old rule: {OLD_MAX_IN_FLIGHT} unanswered frames at 60 Hz), {sum(ms > WINDOW_MS for _, ms in stalls)} over the page's {WINDOW_MS:g} ms window; "
+          f"worst: {worst or 'none'}")
 
 
 def main() -> None:
@@ -691,7 +766,14 @@ def main() -> None:
     ap.add_argument("--no-record", action="store_true", help="stream without recording takes")
     ap.add_argument("--workers", type=int, default=0, help="server IK threads (ServeConfig.ik_workers; 0 = on the event loop)")
     ap.add_argument("--processes", type=int, default=-1, help="capture worker processes (ServeConfig.ik_processes); -1 = the server's default")
-    ap.add_argument("--max-in-flight", type=int, default=MAX_IN_FLIGHT, help="frames a client leaves unanswered before it skips one (the page: 3)")
+    ap.add_argument("--max-in-flight", type=int, default=MAX_IN_FLIGHT, help=f"frames a client leaves unanswered before it skips one (the page: {MAX_IN_FLIGHT}; before 2026-12-17: {OLD_MAX_IN_FLIGHT})")
+    ap.add_argument("--window-ms", type=float, default=WINDOW_MS, help=f"a client skips a frame while its oldest unanswered one is older than this (the page: {WINDOW_MS:g}; 0 = no time rule, the old page)")
+    ap.add_argument("--hand", choices=HANDS, default="demo",
+                    help="the frames: a synthetic demonstration's hand (default) or the blob of random joints the bench used before 2026-12-17")
+    ap.add_argument("--keep", action="store_true", help="keep each run's dataset and server log (a temporary folder, printed); deleted by default")
+    ap.add_argument("--stall-watch", action="store_true",
+                    help="turn on the server's hold watcher (ARDEMO_STALL_WATCH_MS: a thread per process waking every 5 ms) to name the process of each stall; "
+                         "it costs the server latency (16 headsets, 60 s: p99 21-82 ms with it, 12-13 ms without), so it is off by default")
     ap.add_argument("--switch-interval", type=float, default=0.0, help="sys.setswitchinterval of the server process (s); 0 = Python's default")
     ap.add_argument("--baseline-src", type=str, default="", help="source tree of a baseline server (its src/ goes first on PYTHONPATH); ratios are printed")
     ap.add_argument("--probe-only", action="store_true", help="run only the sleeping probe for --seconds (no server, no load): how often this machine stalls by itself")
@@ -701,22 +783,27 @@ def main() -> None:
         return
     counts = [int(x) for x in args.sweep.split(",") if x.strip()] or [args.sessions]
     console = Console(width=200)
-    cols = ("sessions", "offered", "skipped", "unanswered", "p50 ms", "p99 ms", "max ms", "server CPU %", "CPU ms/frame", "client CPU %", "RSS growth MiB", "CPU stall %")
+    cols = ("sessions", "offered", "skipped", f"old rule ({OLD_MAX_IN_FLIGHT})", "unanswered", "p50 ms", "p99 ms", "max ms", "server CPU %", "CPU ms/frame", "client CPU %", "RSS growth MiB", "CPU stall %")
     trees = [("this tree", None)] + ([("baseline", args.baseline_src)] if args.baseline_src else [])
     results: dict[str, list[dict]] = {name: [] for name, _ in trees}
     for n in counts:
         for name, src in trees:  # interleaved, so both see the same machine load
-            results[name].append(one_run(n, args.seconds, not args.no_record, args.workers, args.switch_interval, args.processes, src, args.max_in_flight))
+            results[name].append(one_run(n, args.seconds, not args.no_record, args.workers, args.switch_interval, args.processes, src, args.max_in_flight, args.window_ms, args.hand, args.stall_watch, args.keep))
             r = results[name][-1]
-            console.print(f"[dim]{name}: N={n} skipped {r['skipped']} p99 {r['p99']:.1f} ms CPU {r['cpu_ms_per_frame']:.2f} ms/frame stall {r['cpu_stall']:.0f} %[/dim]")
+            console.print(f"[dim]{name}: N={n} skipped {r['skipped']} p99 {r['p99']:.1f} ms CPU {r['cpu_ms_per_frame']:.2f} ms/frame stall {r['cpu_stall']:.0f} %; "
+                          f"frames due with {OLD_MAX_IN_FLIGHT}+ unanswered (the old rule's skips) {r['old_rule_skips']}, with the oldest unanswered older than "
+                          + ", ".join(f"{ms:g} ms: {k}" for ms, k in r["older_than"].items()) + "[/dim]")
             rss = r["rss"]
             console.print(f"[dim]{name}: N={n} RSS of server + workers: {rss[0]:.0f} MiB at the start, {rss[-1]:.0f} MiB at the end of the stream, "
                           f"{r['rss_after_stop']:.0f} MiB after the takes were finalized "
                           f"(min {min(rss):.0f}, max {max(rss):.0f}; {len(rss)} samples, every {RSS_EVERY_S:g} s: {' '.join(f'{x:.0f}' for x in rss)})[/dim]")
+            if r["dataset"]:
+                console.print(f"[dim]{name}: N={n} dataset and server log kept in {Path(r['dataset']).parent}[/dim]")
             if outliers(r):
                 console.print(f"[dim]{name}: N={n}\n{outliers(r)}[/dim]")
     for name, _ in trees:
-        table = Table(title=f"{name}: 60 Hz hand frames on loopback, {args.seconds:g} s per run, record={'no' if args.no_record else 'yes'}, {os.cpu_count()} CPUs")
+        rule = f"skip beyond {args.max_in_flight} unanswered" + (f" or the oldest older than {args.window_ms:g} ms" if args.window_ms > 0 else "")
+        table = Table(title=f"{name}: 60 Hz hand frames on loopback, {args.seconds:g} s per run, record={'no' if args.no_record else 'yes'}, hand={args.hand}, {os.cpu_count()} CPUs, {rule}")
         for col in (*cols, "holds"):
             table.add_column(col, justify="right")
         for r in results[name]:
