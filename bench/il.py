@@ -257,7 +257,8 @@ def run_job(out: str, variant: str, task: str, policy: str, seed: int, n: int, e
     trained = results_dir(outp) / f"{key}.json"
     if eval_seed != EVAL_SEED and (run / f"{task}.pt").exists() and trained.exists():
         # a held-out check: the run trained for the bench's own scenes, evaluated elsewhere
-        train_info = {k: json.loads(trained.read_text()).get(k) for k in ("epochs", "samples", "final_loss", "train_s", "train_step_s")}
+        done = json.loads(trained.read_text())
+        train_info = {k: done.get(k) for k in ("epochs", "samples", "final_loss", "train_s", "train_step_s")}
     else:
         t0 = time.perf_counter()
         reports = train_episodes(eps, run, pol_cfg, train_cfg,
