@@ -23,6 +23,12 @@ because the watcher itself costs the server latency; slow garbage collections al
 client's own event-loop holds; major page faults of the server and of the client; and two
 witnesses of the machine: a probe process that only sleeps and the CPU time the hypervisor stole.
 
+``--servers K`` streams into K independent servers at once (session i into server i % K; their CPU,
+RSS and page faults summed): with ``--processes 0`` each is one process owning its headsets'
+sockets, an estimate of what a server whose worker processes answered their own connections
+would cost (the live server does not do that: a headset in a capture worker crosses the server
+process twice a frame).
+
 ``--baseline-src DIR`` runs the same sweep, in this process and the same conditions, against the
 server of another source tree (e.g. an export of ``main``: ``git archive main | tar -x -C DIR``)
 and prints the ratios (this tree / baseline): on a shared machine absolute figures drift, ratios
@@ -372,13 +378,14 @@ class Start:
             self.on_streamed = None
 
 
-async def load(url: str, sessions: int, seconds: float, record: bool, max_in_flight: int, window_ms: float, hand: str = "demo",
+async def load(urls: list[str], sessions: int, seconds: float, record: bool, max_in_flight: int, window_ms: float, hand: str = "demo",
                on_start=None, on_streamed=None) -> list[dict]:
+    """Session i streams to ``urls[i % len(urls)]`` (one server, or ``--servers K`` of them)."""
     results = [dict() for _ in range(sessions)]
     start = Start(sessions, on_start, on_streamed)
     holds: list[tuple[float, float]] = []
     watch = asyncio.create_task(watch_client_loop(holds))
-    await asyncio.gather(*(run_session(url, i, seconds, record, start, results[i], max_in_flight, window_ms, hand) for i in range(sessions)))
+    await asyncio.gather(*(run_session(urls[i % len(urls)], i, seconds, record, start, results[i], max_in_flight, window_ms, hand) for i in range(sessions)))
     watch.cancel()
     results[0]["holds"] = [(t - start.at, ms) for t, ms in holds if start.at and t >= start.at]
     return results
@@ -476,18 +483,18 @@ class FaultSampler(threading.Thread):
     """Samples :func:`major_faults` of the server (and its workers) and of this load client every
     0.5 s; ``events`` = (unix time, "server" or "client", faults since the previous sample)."""
 
-    def __init__(self, server_pid: int) -> None:
+    def __init__(self, server_pids: list[int]) -> None:
         super().__init__(daemon=True)
-        self.pids = {"server": server_pid, "client": os.getpid()}
+        self.pids = {"server": list(server_pids), "client": [os.getpid()]}
         self.events: list[tuple[float, str, int]] = []
         self._done = threading.Event()
 
     def run(self) -> None:
-        prev = {k: major_faults(p) for k, p in self.pids.items()}
+        prev = {k: sum(map(major_faults, p)) for k, p in self.pids.items()}
         while not self._done.wait(0.5):
             t = time.time()
             for k, p in self.pids.items():
-                n = major_faults(p)
+                n = sum(map(major_faults, p))
                 if n > prev[k]:
                     self.events.append((t, k, n - prev[k]))
                 prev[k] = n
@@ -537,10 +544,29 @@ def start_server(workers: int, switch: float, processes: int, src: str | None = 
 
 def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: float = 0.0, processes: int = -1, src: str | None = None,
             max_in_flight: int = MAX_IN_FLIGHT, window_ms: float = WINDOW_MS, hand: str = "demo", stall_watch: bool = False,
-            keep: bool = False) -> dict:
-    proc, port, ds = start_server(workers, switch, processes, src, stall_watch)
+            keep: bool = False, servers: int = 1) -> dict:
+    """One stream of ``sessions`` headsets into ``servers`` independent servers (session i into
+    server i % servers; CPU, RSS and page faults are summed over them and their workers)."""
+    started: list[tuple[subprocess.Popen, int, str]] = []
     try:
-        url = f"ws://127.0.0.1:{port}/ws"
+        for _ in range(servers):
+            started.append(start_server(workers, switch, processes, src, stall_watch))
+    except BaseException:
+        for proc, _, _ in started:
+            proc.kill()
+        raise
+    pids = [proc.pid for proc, _, _ in started]
+    ports = [port for _, port, _ in started]
+    datasets = [ds for _, _, ds in started]
+
+    def cpu_all() -> float:
+        return sum(map(cpu_seconds, pids))
+
+    def rss_all() -> float:
+        return sum(map(rss_mib, pids))
+
+    try:
+        urls = [f"ws://127.0.0.1:{port}/ws" for port in ports]
         marks: dict[str, float] = {}
 
         rss_samples: list[float] = []
@@ -550,7 +576,7 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
             if not measuring.wait(600.0):  # set when every session streams (on_start)
                 return
             while measuring.is_set():
-                rss_samples.append(rss_mib(proc.pid))
+                rss_samples.append(rss_all())
                 stop_at = time.monotonic() + RSS_EVERY_S
                 while measuring.is_set() and time.monotonic() < stop_at:
                     time.sleep(0.2)
@@ -559,35 +585,37 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         sampler.start()
 
         def on_start(at: float) -> None:  # at: perf_counter time the stream starts
-            marks["placement"] = placement(port)
-            marks.update(unix0=time.time() + at - time.perf_counter(), cpu0=cpu_seconds(proc.pid), wall0=time.perf_counter(), mine0=time.process_time(), psi0=cpu_pressure_us() or 0, rss0=rss_mib(proc.pid))
+            marks["placement"] = {i: (f"server {k} " if servers > 1 else "") + where for k, port in enumerate(ports) for i, where in placement(port).items()}
+            marks.update(unix0=time.time() + at - time.perf_counter(), cpu0=cpu_all(), wall0=time.perf_counter(), mine0=time.process_time(), psi0=cpu_pressure_us() or 0, rss0=rss_all())
             measuring.set()
 
         def on_streamed() -> None:  # RSS while every take is still open (finalizing takes reads them)
-            marks["rss_streamed"] = rss_mib(proc.pid)
+            marks["rss_streamed"] = rss_all()
 
         probe = start_probe()
         stealer = StealSampler()
         stealer.start()
-        faulter = FaultSampler(proc.pid)
+        faulter = FaultSampler(pids)
         faulter.start()
         try:
-            res = run_client(load(url, sessions, seconds, record, max_in_flight, window_ms, hand, on_start, on_streamed))
+            res = run_client(load(urls, sessions, seconds, record, max_in_flight, window_ms, hand, on_start, on_streamed))
         finally:
             t0 = marks.get("unix0", 0.0)
             stalls = stop_probe(probe, t0, t0 + seconds)
             stolen = [(t - t0, cpu, ms) for t, cpu, ms in stealer.stop() if t0 <= t <= t0 + seconds]
             faults = [(t - t0, who, n) for t, who, n in faulter.stop() if t0 <= t <= t0 + seconds + 0.5]
         measuring.clear()
-        cpu1, wall1, mine1, psi1 = cpu_seconds(proc.pid), time.perf_counter(), time.process_time(), cpu_pressure_us()
-        rss1 = rss_mib(proc.pid)
+        cpu1, wall1, mine1, psi1 = cpu_all(), time.perf_counter(), time.process_time(), cpu_pressure_us()
+        rss1 = rss_all()
         cpu0, wall0, mine0, psi0 = marks["cpu0"], marks["wall0"], marks["mine0"], marks["psi0"]
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        for proc, _, _ in started:
+            proc.send_signal(signal.SIGINT)
+        for proc, _, _ in started:
+            try:
+                proc.wait(30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
     lat = np.concatenate([np.asarray(r["latencies"]) for r in res]) * 1000.0 if res else np.zeros(0)
     ahead_n = np.concatenate([r["ahead_n"] for r in res]) if res else np.zeros(0)
     ahead_ms = np.concatenate([r["ahead_ms"] for r in res]) if res else np.zeros(0)
@@ -611,12 +639,14 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         "client_cpu": 100.0 * (mine1 - mine0) / (wall1 - wall0),
         "cpu_ms_per_frame": 1000.0 * (cpu1 - cpu0) / max(1, sum(r["answered"] for r in res)),
         "cpu_stall": float("nan") if psi0 is None or psi1 is None else 100.0 * (psi1 - psi0) / 1e6 / (wall1 - wall0),
-        "dataset": ds,
+        "dataset": datasets[0],
+        "datasets": datasets,
+        "servers": servers,
         "started_unix": marks["unix0"],
         "machine_stalls": stalls,
         "stolen": stolen,
         "faults": faults,
-        "server_stalls": server_stalls(ds, marks["unix0"], marks["unix0"] + seconds),
+        "server_stalls": sorted(x for ds in datasets for x in server_stalls(ds, marks["unix0"], marks["unix0"] + seconds)),
         "client_holds": sorted(x for r in res for x in r.get("holds", [])),
         "per_session": [(r["sent_at"], r["latencies"]) for r in res],
         "placement": marks.get("placement", {}),
@@ -632,7 +662,8 @@ def one_run(sessions: int, seconds: float, record: bool, workers: int, switch: f
         "max_in_flight": max_in_flight,
     }
     if not keep:  # a 10-minute run at 16 headsets leaves ~0.5 GB of takes
-        shutil.rmtree(ds[: -len("/ds")], ignore_errors=True)
+        for ds in datasets:
+            shutil.rmtree(ds[: -len("/ds")], ignore_errors=True)
         result["dataset"] = None
     return result
 
@@ -766,6 +797,9 @@ def main() -> None:
     ap.add_argument("--no-record", action="store_true", help="stream without recording takes")
     ap.add_argument("--workers", type=int, default=0, help="server IK threads (ServeConfig.ik_workers; 0 = on the event loop)")
     ap.add_argument("--processes", type=int, default=-1, help="capture worker processes (ServeConfig.ik_processes); -1 = the server's default")
+    ap.add_argument("--servers", type=int, default=1,
+                    help="independent servers, session i streaming to server i %% K (with --processes 0: one process per server, each owning its sockets; "
+                         "what a server whose workers answer their own connections would cost)")
     ap.add_argument("--max-in-flight", type=int, default=MAX_IN_FLIGHT, help=f"frames a client leaves unanswered before it skips one (the page: {MAX_IN_FLIGHT}; before 2026-12-17: {OLD_MAX_IN_FLIGHT})")
     ap.add_argument("--window-ms", type=float, default=WINDOW_MS, help=f"a client skips a frame while its oldest unanswered one is older than this (the page: {WINDOW_MS:g}; 0 = no time rule, the old page)")
     ap.add_argument("--hand", choices=HANDS, default="demo",
@@ -782,13 +816,15 @@ def main() -> None:
         probe_only(args.seconds)
         return
     counts = [int(x) for x in args.sweep.split(",") if x.strip()] or [args.sessions]
+    if args.servers < 1 or any(n < args.servers for n in counts):
+        raise SystemExit(f"--servers must be from 1 to the number of sessions, not {args.servers}.")
     console = Console(width=200)
     cols = ("sessions", "offered", "skipped", f"old rule ({OLD_MAX_IN_FLIGHT})", "unanswered", "p50 ms", "p99 ms", "max ms", "server CPU %", "CPU ms/frame", "client CPU %", "RSS growth MiB", "CPU stall %")
     trees = [("this tree", None)] + ([("baseline", args.baseline_src)] if args.baseline_src else [])
     results: dict[str, list[dict]] = {name: [] for name, _ in trees}
     for n in counts:
         for name, src in trees:  # interleaved, so both see the same machine load
-            results[name].append(one_run(n, args.seconds, not args.no_record, args.workers, args.switch_interval, args.processes, src, args.max_in_flight, args.window_ms, args.hand, args.stall_watch, args.keep))
+            results[name].append(one_run(n, args.seconds, not args.no_record, args.workers, args.switch_interval, args.processes, src, args.max_in_flight, args.window_ms, args.hand, args.stall_watch, args.keep, args.servers))
             r = results[name][-1]
             console.print(f"[dim]{name}: N={n} skipped {r['skipped']} p99 {r['p99']:.1f} ms CPU {r['cpu_ms_per_frame']:.2f} ms/frame stall {r['cpu_stall']:.0f} %; "
                           f"frames due with {OLD_MAX_IN_FLIGHT}+ unanswered (the old rule's skips) {r['old_rule_skips']}, with the oldest unanswered older than "
@@ -798,12 +834,14 @@ def main() -> None:
                           f"{r['rss_after_stop']:.0f} MiB after the takes were finalized "
                           f"(min {min(rss):.0f}, max {max(rss):.0f}; {len(rss)} samples, every {RSS_EVERY_S:g} s: {' '.join(f'{x:.0f}' for x in rss)})[/dim]")
             if r["dataset"]:
-                console.print(f"[dim]{name}: N={n} dataset and server log kept in {Path(r['dataset']).parent}[/dim]")
+                kept = ", ".join(str(Path(ds).parent) for ds in r["datasets"])
+                console.print(f"[dim]{name}: N={n} dataset and server log kept in {kept}[/dim]")
             if outliers(r):
                 console.print(f"[dim]{name}: N={n}\n{outliers(r)}[/dim]")
+    split = f" {args.servers} servers," if args.servers > 1 else ""
     for name, _ in trees:
         rule = f"skip beyond {args.max_in_flight} unanswered" + (f" or the oldest older than {args.window_ms:g} ms" if args.window_ms > 0 else "")
-        table = Table(title=f"{name}: 60 Hz hand frames on loopback, {args.seconds:g} s per run, record={'no' if args.no_record else 'yes'}, hand={args.hand}, {os.cpu_count()} CPUs, {rule}")
+        table = Table(title=f"{name}: 60 Hz hand frames on loopback, {args.seconds:g} s per run, record={'no' if args.no_record else 'yes'}, hand={args.hand},{split} {os.cpu_count()} CPUs, {rule}")
         for col in (*cols, "holds"):
             table.add_column(col, justify="right")
         for r in results[name]:
