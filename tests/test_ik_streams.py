@@ -18,6 +18,7 @@ import pytest
 
 from ardemo.robot import ARM_JOINTS, HOME_JOINTS, FetchIK, FetchKinematics
 from ardemo.robot.fetch import VELOCITY_LIMITS
+from ardemo.robot.ik import RECOVER_SPEED
 
 RATE = 30.0  # Hz: a slow headset's rate (the steps are twice those of 60 Hz), half the frames to run
 # frames: hold 0.1 s, out 0.5 s, away 0.3 s, back 0.5 s, move on 0.8 s, hold 0.3 s
@@ -105,7 +106,8 @@ def run_streams(ik: FetchIK, streams: dict) -> dict:
     back = streams["back"]
     settle = np.zeros(n)  # s after ``back`` until the error stays within 1 mm
     worst_late = np.zeros(n)  # m: worst position error from back + 0.5 s on
-    max_step = np.zeros(n)
+    max_step = np.zeros(n)  # the largest step, as a multiple of the velocity limit times dt
+    max_jump = np.zeros(n)  # rad: the largest step of any joint
     roll_out = np.zeros(n)  # rad: furthest any roll joint got from home
     bad_limits = np.zeros(n, dtype=bool)
     finite = np.ones(n, dtype=bool)
@@ -119,7 +121,9 @@ def run_streams(ik: FetchIK, streams: dict) -> dict:
             r = ik.track(streams["pos"][k, i], streams["quat"][k, i], dt=dt)
             q = r.joints
             finite[k] &= bool(np.all(np.isfinite(q))) and np.isfinite(r.pos_error)
-            max_step[k] = max(max_step[k], float(np.max(np.abs(q - q_prev) / (VMAX * dt))))
+            step = float(np.max(np.abs(q - q_prev) / (VMAX * dt)))
+            max_step[k] = max(max_step[k], step)
+            max_jump[k] = max(max_jump[k], float(np.max(np.abs(q - q_prev))))
             bad_limits[k] |= bool(np.any(q < lo - 1e-9) or np.any(q > hi + 1e-9))
             roll_out[k] = max(roll_out[k], float(np.max(np.abs(q[ROLL] - HOME_JOINTS[ROLL]))))
             errs[i] = r.pos_error
@@ -127,14 +131,15 @@ def run_streams(ik: FetchIK, streams: dict) -> dict:
         over = np.nonzero(errs[back:] > 1e-3)[0]
         settle[k] = 0.0 if len(over) == 0 else (over[-1] + 1) / RATE
         worst_late[k] = float(np.max(errs[late:]))
-    return {"settle": settle, "worst_late": worst_late, "max_step": max_step, "roll_out": roll_out, "bad_limits": bad_limits, "finite": finite}
+    return {"settle": settle, "worst_late": worst_late, "max_step": max_step, "max_jump": max_jump, "roll_out": roll_out, "bad_limits": bad_limits, "finite": finite}
 
 
 @pytest.mark.slow
 def test_streams_that_leave_the_workspace_recover_within_half_a_second():
-    """2,000 streams (30 Hz, 2.5 s each; ~60 CPU s): joints finite, within their limits and the
-    roll bound, never faster than the velocity limits; back within 1 mm half a second after the
-    target is reachable again (all but at most 3 of the 2,000: see the thresholds)."""
+    """2,000 streams (30 Hz, 2.5 s each; ~55 CPU s): joints finite, within their limits and the
+    roll bound, no step above pi nor above RECOVER_SPEED times the velocity limits (catching up;
+    tests/test_robot.py checks the limits themselves while tracking); every stream back within
+    1 mm half a second after the target is reachable again."""
     t0 = time.process_time()  # CPU seconds: the budget is ~90 s of one core
     streams = make_streams(2000, seed=1)
     stats = run_streams(FetchIK(), streams)
@@ -143,17 +148,17 @@ def test_streams_that_leave_the_workspace_recover_within_half_a_second():
     print(
         f"\n2000 streams x {streams['pos'].shape[1]} frames in {elapsed:.0f} CPU s: settle median {np.median(settle):.3f} s, "
         f"p99 {np.percentile(settle, 99):.3f} s, max {settle.max():.3f} s; worst error from +0.5 s {1e3 * stats['worst_late'].max():.3f} mm; "
-        f"largest step {stats['max_step'].max():.3f} of the velocity limit; furthest roll from home {stats['roll_out'].max():.3f} rad"
+        f"largest step {stats['max_step'].max():.3f} of the velocity limit ({stats['max_jump'].max():.3f} rad); "
+        f"furthest roll from home {stats['roll_out'].max():.3f} rad"
     )
     assert np.all(stats["finite"])
     assert not np.any(stats["bad_limits"])
     assert np.all(stats["roll_out"] <= 2 * np.pi + 1e-9)
-    assert np.all(stats["max_step"] <= 1.0 + 1e-9)  # so no step above pi either
-    # back within 1 mm 0.5 s after the target is reachable again: 1998 of 2,000 seen (median
-    # 0.033 s, p99 0.400 s; before the limit band 1997, before the position priority 96.55 %,
-    # before the recovery weight 1995). The 2 others come back along the pan limit with the
-    # upper arm roll at its velocity limit, 3.5-4.1 mm off, and settle in 0.63-0.93 s
-    # (docs/ik.md; bench/ik_streams.py classifies them).
-    assert np.median(settle) <= 0.05 and np.percentile(settle, 99) <= 0.5
-    assert np.sum(settle > 0.5) <= 3
-    assert np.percentile(stats["worst_late"], 99.5) <= 1e-3 and stats["worst_late"].max() < 0.02
+    assert np.all(stats["max_step"] <= RECOVER_SPEED + 1e-9) and np.all(stats["max_jump"] < np.pi)
+    # back within 1 mm 0.5 s after the target is reachable again: all 2,000 seen, max 0.167 s
+    # (p99 0.167 s; ten seeds of bench/ik_streams.py, 20,000 streams: max 0.2 s). At the
+    # velocity limits while catching up 1998 (median 0.033 s, p99 0.400 s): 2 came back along
+    # the pan limit with the upper arm roll at its velocity limit and settled in 0.63-0.93 s
+    # (docs/ik.md).
+    assert np.median(settle) <= 0.05 and np.percentile(settle, 99) <= 0.3
+    assert np.all(settle <= 0.5) and stats["worst_late"].max() <= 1e-3

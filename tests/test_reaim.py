@@ -48,7 +48,10 @@ def test_reaiming_corrects_a_perturbed_first_leg_that_open_loop_does_not(observe
     assert not r_open.success and r_open.final_distance > 0.05
     assert r_closed.success and r_closed.final_distance < 0.05
     res = closed[0]
-    assert res.perturbed and res.extra_legs >= 1  # a corrective leg beyond the open-loop plan's two
+    # the legs after the first were re-aimed at the block as seen (with the IK of 2026-12-16 a
+    # third, corrective leg was needed; with that of 2026-12-17, whose grip point tracks the
+    # push a little differently, the re-aimed second leg sufficed)
+    assert res.perturbed and len(res.legs) >= 2
     assert len(open_loop[0].legs) == res.open_loop_legs == 2
     assert all(leg.observed for leg in res.legs[1:])  # every later leg aimed at the block it saw
     assert res.converged and max(res.residuals) <= ReaimConfig().replan_tol_m

@@ -139,6 +139,43 @@ def test_track_respects_velocity_limits_when_the_target_jumps():
     assert not r.converged
 
 
+def test_a_stream_back_within_reach_catches_up_at_recover_speed():
+    # beyond reach for 1 s, then a target within reach far from where the arm waits: the catch-up
+    # may outpace the velocity limits by recover_speed (RECOVER_SPEED by default), never more,
+    # for RECOVER_S; recover_speed=1 keeps every step within them, and takes longer to get there.
+    # After the catch-up a jump of the target is followed at the velocity limits again.
+    from ardemo.robot.ik import RECOVER_S, RECOVER_SPEED
+
+    vmax = np.array([VELOCITY_LIMITS[n] for n in ARM_JOINTS])
+    back, jump = 60, 60 + int(RECOVER_S * 60) + 60
+    reached = {}
+    for speed in (RECOVER_SPEED, 1.0):
+        ik = FetchIK(recover_speed=speed)
+        ik.track([0.6, 0.0, 0.5], TOP_DOWN_QUAT)
+        prev, fastest, after, first = ik.last_joints, 0.0, 0.0, None
+        for i in range(jump + 120):  # 60 Hz
+            target = [1.8, 0.0, 0.6] if i < back else [0.45, -0.45, 0.75] if i < jump else [0.6, 0.25, 0.5]
+            r = ik.track(target, TOP_DOWN_QUAT, dt=1 / 60)
+            ratio = float(np.max(np.abs(r.joints - prev) / (vmax / 60)))
+            if i < back:
+                assert ratio <= 1.0 + 1e-9  # beyond reach: at the limits
+            elif i < jump:
+                fastest = max(fastest, ratio)
+                if first is None and r.converged:
+                    first = i
+            else:
+                after = max(after, ratio)
+            prev = r.joints
+        assert r.converged and first is not None
+        assert fastest <= speed + 1e-9
+        assert 0.99 <= after <= 1.0 + 1e-9  # the jump: at the velocity limits, not above
+        reached[speed] = (first - back) / 60, fastest
+    assert reached[RECOVER_SPEED][1] > 1.5  # the catch-up did use the headroom
+    assert reached[RECOVER_SPEED][0] < reached[1.0][0]
+    with pytest.raises(ValueError, match="recover_speed"):
+        FetchIK(recover_speed=0.5)
+
+
 def test_bad_targets_are_refused(ik):
     with pytest.raises(ValueError):
         ik.solve([np.nan, 0, 0.5])
@@ -151,6 +188,8 @@ def test_continuous_joints_do_not_wind_up_on_unreachable_targets():
     # let them wind up without bound (wrist roll at -25 rad). Solved from scratch or streamed,
     # held or turning, they now stay within one turn of home, and the stream recovers.
     from ardemo.transforms import quat_from_axis_angle, quat_mul
+
+    from ardemo.robot.ik import RECOVER_S, RECOVER_SPEED
 
     roll = [ARM_JOINTS.index(n) for n in ("upperarm_roll_joint", "forearm_roll_joint", "wrist_roll_joint")]
     bound = 2 * np.pi + 1e-6
@@ -167,7 +206,10 @@ def test_continuous_joints_do_not_wind_up_on_unreachable_targets():
         q = quat_mul(quat_from_axis_angle([0.0, 0.0, 1.0], 0.6 * np.sin(i / 40)), TOP_DOWN_QUAT)
         r = ik.track(unreachable[i // 300], q, dt=1 / 60)
         assert np.all(np.isfinite(r.joints)) and not r.converged
-        assert np.all(np.abs(r.joints - prev) <= vmax / 60 + 1e-9)
+        # the last target is within the reach sphere but too close to the body: the catch-up
+        # speed for RECOVER_S after it comes, then the velocity limits again
+        speed = RECOVER_SPEED if 600 <= i < 600 + RECOVER_S * 60 else 1.0
+        assert np.all(np.abs(r.joints - prev) <= speed * vmax / 60 + 1e-9)
         worst, prev = max(worst, float(np.max(np.abs(r.joints[roll] - HOME_JOINTS[roll])))), r.joints
     assert worst <= bound
     for _ in range(300):  # back in reach: converges again

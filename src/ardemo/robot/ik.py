@@ -64,9 +64,29 @@ stays on the target and the orientation lags until the arm has slack to give it 
 position first does not meet the position either (a hand that simply moves faster than the arm
 can follow) the pose weight's answer stands: the gripper keeps its orientation while the arm
 catches up, as pushes need. A frame already in the position first whose first half misses by more
-than ``PRIORITY_POS`` but within ``POS_TOL`` goes on with the position first (the pose weight
-from there had thrown the grip point 14 mm off for one frame). A roll joint at its bound is left
-to the global choice below. The budget per frame is unchanged, so is the cost per frame.
+than ``PRIORITY_POS`` goes on with the position first for the rest of its budget; beyond
+``POS_TOL`` the next frame starts with the pose weight again. (Restarting that frame from the
+previous joints with the pose weight and half the budget threw the grip point 13-20 mm off for one
+frame while the arm was at its velocity limit: a single bad recorded sample, and in the stream
+statistics a stream late at 0.5 s.) A roll joint at its bound is left to the global choice below.
+The budget per frame is unchanged, so is the cost per frame.
+
+Catching up. While a stream recovers with the target back within reach (it left the reach sphere
+and the pose is not met and settled again), every joint may move at ``RECOVER_SPEED`` (2) times
+its velocity limit for ``RECOVER_S`` (1 s) from the moment the target is back within the reach
+sphere, never more than ``MAX_STEP_DT`` at the limit gives in one step. At the
+limits themselves the arm that came back on the branch the out-of-reach stretch left it on could
+not always follow a target that moves on (along the pan or lift limit, or where the target's path
+needs more speed of the remaining joints): in ``tests/test_ik_streams.py`` 5 of 8,000 streams (four
+seeds) were still off by more than 1 mm 0.5 s after the target was back, one provably (nothing
+within the limits gets nearer than 7.9 mm), and every tracker variant tried moved the misses to
+other streams. At twice the limits all 20,000 streams of ten seeds are back within 0.2 s. The twin
+then moves faster than the real arm for those fractions of a second; the recorded joints are
+a preview of the path, not its timing: ``ardemo robot check`` times every trajectory to
+``--speed`` x the MoveIt limits before it is sent, and ``review``'s velocity-limited share counts
+those samples. ``FetchIK(recover_speed=1.0)`` keeps the twin at the arm's speed throughout. Only
+the recovery is faster: a stream that tracks, or moves to a globally chosen solution (a wrist
+unwinding a turn), does so at the velocity limits.
 
 Continuous joints. ``upperarm_roll``, ``forearm_roll`` and ``wrist_roll`` have no position limit
 on the real Fetch; unbounded, they wound up on out-of-reach stretches (32.9 rad was seen), and a
@@ -86,15 +106,17 @@ moves there in joint space at its velocity limits (a wrist held at its bound unw
 a real arm would have to), the destination following the target frame by frame, and tracks
 locally from there. A target beyond the arm's reach sphere is not searched; after a search that
 found nothing the next waits ``GLOBAL_RETRY_S`` unless the target moved (2 cm or 10 degrees), and
-a search costs at most ``GLOBAL_ITERATIONS`` iterations per seed. A recovering stream stuck with
-the position met (and no roll joint at its bound) does not search: it hands over to the pose
-weight, which takes the orientation on from where the arm is (a global choice would move the arm
-off the target through joint space for it).
+a search costs at most ``GLOBAL_ITERATIONS`` iterations per seed. A stream stuck with the position
+met (and no roll joint at its bound) does not search: the joint-space move to another branch took
+the grip point 75-200 mm off a target it was on, for 5-7 degrees of orientation (streams 887 and
+1742 of the third seed of the test's generator came in late by it); recovering, it hands over to the pose weight, which takes the orientation on
+from where the arm is.
 
 Streams (:meth:`FetchIK.track`) warm-start from the previous answer and keep every joint within
-its velocity limit over the frame interval (capped at ``MAX_STEP_DT``, so that no joint moves more
-than about 2.3 rad between two samples even across a long tracking gap): recorded ``/joints`` are
-continuous (no step above pi) and stay within the bound.
+its velocity limit over the frame interval (``RECOVER_SPEED`` times it while catching up, above;
+either capped at the limit over ``MAX_STEP_DT``, so that no joint moves more than about 2.3 rad
+between two samples even across a long tracking gap): recorded ``/joints`` are continuous (no step
+above pi) and stay within the bound.
 """
 
 from __future__ import annotations
@@ -144,6 +166,15 @@ LIMIT_COST = 0.003
 the position, so the grip point is not traded for it, above ``RECOVER_WEIGHT``."""
 MAX_STEP_DT = 1.0
 """s: the longest frame interval the velocity limits are applied over (see the module notes)."""
+RECOVER_SPEED = 2.0
+"""The velocity limits are multiplied by this while a stream recovers with the target back within
+reach (see the module notes): the twin catches up with the hand faster than the real arm moves.
+``ardemo robot check`` times every trajectory to ``--speed`` x the MoveIt limits before a robot
+moves, so no real arm ever does this speed. 1.0 keeps the twin at the arm's speed throughout."""
+RECOVER_S = 1.0
+"""s: how long after the target comes back within the reach sphere ``RECOVER_SPEED`` applies (a
+target within the sphere may still be unreachable, too close to the body: the twin does not flail
+at it faster than the arm could)."""
 GLOBAL_RETRY_S = 0.25
 """s: after a global search found no solution, a stream retries it at most this often (unless the
 target moved)."""
@@ -163,9 +194,15 @@ LAMBDA_MIN = 1e-9
 LAMBDA_MAX = 1e4
 """The damping at which a stalled iteration stops (a step would be below ~1e-4 of a gradient step)."""
 STEP_BOX = 0.6
-"""rad: the largest change of one joint in one iteration (a trust box)."""
+"""rad: the largest change of one joint in one iteration (a trust box; outside a recovery halved
+after each rejected trial step, reset when a step is accepted)."""
+STEP_MIN = 1e-7
+"""rad: a descent ends when its step is below this on every joint (0.1 um at the grip point per
+metre of lever: nothing left to gain)."""
 _TIE_POS = 1e-5  # m: position errors closer than this are a tie (then the orientation decides)
 _TIE_ROT = 1e-4  # rad: orientation errors closer than this are a tie (then the nearer home)
+_GAIN_MIN = 1e-6  # relative decrease of f below which an accepted step ends a descent
+_POLISH_GAIN = 0.1  # the same within the tolerances (the next frame polishes on)
 _STALL = 1e-7  # relative decrease of f over _STALL_WINDOW trials below which an iteration has stalled
 _STALL_WINDOW = 8
 
@@ -215,21 +252,23 @@ class _Eval:
 _EYE3 = np.eye(3)
 
 
-def _skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
-    x, y, z = v.tolist()
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
 def _so3_left_jacobian_inverse(phi: NDArray[np.float64]) -> NDArray[np.float64]:
-    """J_l^-1(phi): d log(exp(w) exp(phi)) / dw at w = 0 (identity where it is singular, at pi)."""
-    th = math.sqrt(float(phi @ phi))
+    """J_l^-1(phi): d log(exp(w) exp(phi)) / dw at w = 0 (identity where it is singular, at pi).
+
+    I - P/2 + k P^2 with P = [phi]x and P^2 = phi phi^T - |phi|^2 I, in floats (one array)."""
+    x, y, z = phi.tolist()
+    th2 = x * x + y * y + z * z
+    th = math.sqrt(th2)
     if th > 3.0:  # near pi the log itself jumps; the plain angular Jacobian is the better model
         return _EYE3
-    P = _skew(phi)
-    if th < 1e-6:
-        return _EYE3 - 0.5 * P
-    k = 1.0 / (th * th) - (1.0 + math.cos(th)) / (2.0 * th * math.sin(th))
-    return _EYE3 - 0.5 * P + k * (P @ P)
+    k = 0.0 if th < 1e-6 else 1.0 / th2 - (1.0 + math.cos(th)) / (2.0 * th * math.sin(th))
+    d = 1.0 - k * th2
+    kxy, kxz, kyz = k * x * y, k * x * z, k * y * z
+    return np.array([
+        [d + k * x * x, 0.5 * z + kxy, -0.5 * y + kxz],
+        [-0.5 * z + kxy, d + k * y * y, 0.5 * x + kyz],
+        [0.5 * y + kxz, -0.5 * x + kyz, d + k * z * z],
+    ])
 
 
 class FetchIK:
@@ -248,6 +287,8 @@ class FetchIK:
         stream_orientation_cost: the orientation weight of :meth:`track` while it recovers from
             a target beyond reach (position first, see the module notes; at most
             ``orientation_cost``).
+        recover_speed: factor (>= 1) on the velocity limits while a stream catches up with a
+            target back within reach (``RECOVER_SPEED``; 1 = the twin never outpaces the arm).
     """
 
     def __init__(
@@ -260,7 +301,11 @@ class FetchIK:
         solver: str = "daqp",
         options: FetchModelOptions = FetchModelOptions(),
         stream_orientation_cost: float = PRIORITY_WEIGHT,
+        recover_speed: float = RECOVER_SPEED,
     ) -> None:
+        if not (math.isfinite(recover_speed) and recover_speed >= 1.0):
+            raise ValueError(f"recover_speed must be a finite factor >= 1 on the velocity limits, got {recover_speed!r}")
+        self.recover_speed = float(recover_speed)
         self.kin = FetchKinematics(options)
         self.model = self.kin.model
         self.data = mujoco.MjData(self.model)
@@ -289,6 +334,7 @@ class FetchIK:
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
             raise IKTargetError("the Fetch model has an unlimited joint that is not one of the roll joints")
         self.lower, self.upper = lo, hi
+        self._lower_l, self._upper_l, self._roll_l = lo.tolist(), hi.tolist(), self._roll.tolist()
         self.vmax = np.array([VELOCITY_LIMITS[n] for n in ARM_JOINTS])
         # the reach sphere: centred on the shoulder pan axis at the height of the shoulder lift
         # axis; the straight arm pointing forward is the farthest the grip point gets from it
@@ -301,6 +347,8 @@ class FetchIK:
         self._band_lo[self._roll], self._band_hi[self._roll] = -np.inf, np.inf
         margin = LIMIT_MARGIN + 1e-6  # IKResult.at_limit: at the box's edge (within 1e-6 rad)
         self._at_lo, self._at_hi = self.kin.lower + margin, self.kin.upper - margin
+        self._at_lo_l, self._at_hi_l = self._at_lo.tolist(), self._at_hi.tolist()
+        self._zeros_l = [-1.0] * 7  # a lower bound no |step| reaches (for the limited test)
         self._jacp = np.zeros((3, m.nv))
         self._jacr = np.zeros((3, m.nv))
         self._quat = np.zeros(4)
@@ -315,12 +363,14 @@ class FetchIK:
         self._eye7 = np.eye(7)
         # the target of the current call
         self._tpos = np.zeros(3)
+        self._target_in_reach = True
         self._tquat: NDArray[np.float64] | None = None
         # stream state
         self._last: NDArray[np.float64] | None = None
         self._lam = LAMBDA0
         self._t = 0.0  # stream time (s)
         self._recovering = False  # the target left the reach sphere and the pose is not met again yet
+        self._back_at: float | None = None  # stream time the recovering target came back within the reach sphere
         self._priority = False  # the position first while the pose weight would give it up (see the notes)
         self._stuck_ref: tuple[float, float] | None = None  # (time, objective) while missing the target
         self._retry_at = -math.inf
@@ -336,6 +386,8 @@ class FetchIK:
         if p.shape != (3,) or not all(map(math.isfinite, p.tolist())):
             raise IKTargetError("IK target position must be 3 finite numbers (m)")
         self._tpos = p.copy()
+        dx, dy, dz = (p - self._reach_c).tolist()
+        self._target_in_reach = math.sqrt(dx * dx + dy * dy + dz * dz) <= self._reach_r
         if quat is None:
             self._tquat = None
             return
@@ -363,7 +415,8 @@ class FetchIK:
         mujoco.mju_mat2Quat(self._quat, d.site_xmat[self._site_id])
         quat = self._quat.copy()
         dp = pos - self._tpos
-        pe2 = float(dp @ dp)
+        dx, dy, dz = dp.tolist()
+        pe2 = dx * dx + dy * dy + dz * dz
         dq = q - self._home
         f = pe2 + self._c2(w) * float(dq @ dq)
         if self._band_k > 0.0:
@@ -374,7 +427,8 @@ class FetchIK:
         mujoco.mju_mulQuat(self._qerr, quat, self._tconj)  # R(q) R*^T
         mujoco.mju_quat2Vel(self._phi, self._qerr, 1.0)  # its rotation vector, angle in [0, pi]
         phi = self._phi.copy()
-        re2 = float(phi @ phi)
+        px, py, pz = phi.tolist()
+        re2 = px * px + py * py + pz * pz
         return _Eval(q, math.sqrt(pe2), math.sqrt(re2), dp, phi, f + w * w * re2, pos, quat)
 
     def _band(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -398,8 +452,10 @@ class FetchIK:
             np.multiply(ev.phi, w, out=r[3:])
         else:
             J, r = self._jacp[:, self._dcols], ev.dp
-        A = J.T @ J
-        g = J.T @ r + c2 * (ev.q - self._home)
+        Jt = J.T
+        A = Jt @ J
+        g = Jt @ r
+        g += c2 * (ev.q - self._home)
         A.flat[::8] += c2
         if self._band_k > 0.0:  # residual k * band(q), d/dq = k where a joint is in the band
             b = self._band(ev.q)
@@ -410,7 +466,8 @@ class FetchIK:
 
     def _box_step(self, A: NDArray[np.float64], g: NDArray[np.float64], lam: float, lo: NDArray[np.float64], hi: NDArray[np.float64]) -> NDArray[np.float64]:
         """argmin 0.5 dq^T (A + lam I) dq + g^T dq subject to lo <= dq <= hi."""
-        H = A + lam * self._eye7
+        H = A.copy()
+        H.flat[::8] += lam
         L = H.copy()
         mujoco.mju_cholFactor(L, 0.0)  # H is positive definite (lam > 0, posture > 0)
         dq = self._dq
@@ -433,33 +490,62 @@ class FetchIK:
     def _descend(self, ev: _Eval, w: float, lo: NDArray[np.float64], hi: NDArray[np.float64], iterations: int, lam: float) -> tuple[_Eval, int, float]:
         """Levenberg-Marquardt from ``ev`` within ``lo <= q <= hi``: at most ``iterations``
         trial steps; returns the best iterate (``self.data`` holds its kinematics only if the
-        last trial was accepted), the trials used and the final damping."""
+        last trial was accepted), the trials used and the final damping.
+
+        Except while a stream recovers (whose orientation comes back by these same descents,
+        and whose statistics every change of them shuffled), a descent also ends early once
+        what it is for is met (:meth:`_met`) and a step is rejected or gains less than
+        ``_POLISH_GAIN``, or when a step gains less than ``_GAIN_MIN``; and a rejected step is
+        halved as well as damped more (at the velocity box a step is held at the box whatever a
+        small damping does, and was tried again unchanged). Without these 4.3 % of the live
+        path's frames (synthetic demonstrations) spent the whole budget, mostly on steps that
+        gained nothing; with them 0.3 % (docs/ik.md has the cost per frame)."""
         it = 0
         model: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         f_ref = ev.f  # stagnation: f must fall by a fraction _STALL every _STALL_WINDOW trials
+        economy = not self._recovering
+        radius = STEP_BOX
         while it < iterations and not ev.done:
             if model is None:
                 model = self._gradient_model(ev, w)
             A, g = model
-            box_lo = np.maximum(lo - ev.q, -STEP_BOX)
-            box_hi = np.minimum(hi - ev.q, STEP_BOX)
+            box_lo = np.maximum(lo - ev.q, -radius)
+            box_hi = np.minimum(hi - ev.q, radius)
             dq = self._box_step(A, g, lam, box_lo, box_hi)
-            if not bool(np.any(dq)):  # held at the box in every descent direction
+            step = max(map(abs, dq.tolist()))
+            if step == 0.0 or (economy and step < STEP_MIN):  # held at the box in every descent direction
                 break
             it += 1
             trial = self._eval(np.minimum(np.maximum(ev.q + dq, lo), hi), w)
             if trial.f < ev.f:
+                gain = ev.f - trial.f
                 ev, model = trial, None
                 lam = max(lam / 3.0, LAMBDA_MIN)
+                if economy:
+                    radius = STEP_BOX
+                    if gain < _POLISH_GAIN * (ev.f + gain) and (gain < _GAIN_MIN * (ev.f + gain) or self._met(ev, w)):
+                        break
             else:
                 lam *= 4.0
                 if lam > LAMBDA_MAX:
                     break
+                if economy:
+                    radius = 0.5 * step
+                    if self._met(ev, w):
+                        break
             if it % _STALL_WINDOW == 0:
                 if f_ref - ev.f <= _STALL * f_ref:
                     break
                 f_ref = ev.f
         return ev, it, lam
+
+    def _met(self, ev: _Eval, w: float) -> bool:
+        """What a descent with weight ``w`` is for is met at ``ev``: the pose within the
+        tolerances, or with the position first (``w`` below the pose weight) the position
+        within ``PRIORITY_POS``. Past that a descent only polishes, while it pays."""
+        if ev.pe > POS_TOL:
+            return False
+        return ev.re <= ROT_TOL or (w < self.orientation_cost and ev.pe <= PRIORITY_POS)
 
     def _bounds(self, q0: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The box for a start ``q0``: limits and roll bounds, the latter widened to ``q0``."""
@@ -473,7 +559,7 @@ class FetchIK:
             pos_error=ev.pe,
             rot_error=ev.re,
             converged=bool(ev.pe <= POS_TOL and ev.re <= ROT_TOL),
-            at_limit=bool(((q <= self._at_lo) | (q >= self._at_hi)).any()),
+            at_limit=not _within(q.tolist(), self._at_lo_l, self._at_hi_l, strict=True),
             velocity_limited=velocity_limited,
             iterations=iterations,
         )
@@ -559,6 +645,7 @@ class FetchIK:
         self._lam = LAMBDA0
         self._t = 0.0
         self._recovering = False
+        self._back_at = None
         self._priority = False
         self._stuck_ref = None
         self._retry_at = -math.inf
@@ -573,7 +660,7 @@ class FetchIK:
     def achieved_pose(self, result: IKResult) -> Pose:
         """FK of ``result.joints`` (the grip site's pose, base frame). Free for the joints of the
         answer this solver returned last (their pose was computed with it); others cost one FK."""
-        if self._pose is not None and self._pose_q is not None and np.array_equal(result.joints, self._pose_q):
+        if self._pose is not None and self._pose_q is not None and result.joints.tolist() == self._pose_q.tolist():
             return Pose(self._pose.pos.copy(), self._pose.quat.copy())
         return self.kin.fk(result.joints)
 
@@ -605,8 +692,8 @@ class FetchIK:
         return quat is not None and self._tquat is not None and 2.0 * math.acos(min(1.0, abs(float(quat @ self._tquat)))) > np.deg2rad(10.0)
 
     def _in_reach(self) -> bool:
-        """The target is within the arm's reach sphere."""
-        return float(np.linalg.norm(self._tpos - self._reach_c)) <= self._reach_r
+        """The target is within the arm's reach sphere (decided when it was set)."""
+        return self._target_in_reach
 
     def _stream_descent(self, q_prev: NDArray[np.float64], w: float, lo: NDArray[np.float64], hi: NDArray[np.float64]) -> tuple[_Eval, int, float]:
         """One frame's descent from ``q_prev`` within the velocity box, with the position priority
@@ -632,14 +719,9 @@ class FetchIK:
                 self._carry(lam)
                 n += m
             return ev, n, w
-        if self._priority and ev.pe <= POS_TOL:  # the position first still meets the tolerance: on with it
+        if self._priority:  # on with the position first; missing beyond POS_TOL, the pose weight from the next frame
+            self._priority = ev.pe <= POS_TOL
             ev, m, lam = self._descend(ev, w, lo, hi, rest, self._lam)
-            self._carry(lam)
-            return ev, n + m, w
-        if self._priority:  # the position first misses too (the hand outpaces the arm): the pose weight
-            self._priority = False
-            w = self.orientation_cost
-            ev, m, lam = self._descend(self._eval(q_prev, w), w, lo, hi, rest, self._lam)
             self._carry(lam)
             return ev, n + m, w
         wp = self.stream_orientation_cost
@@ -658,13 +740,15 @@ class FetchIK:
 
     def _unwound_seeds(self, q: NDArray[np.float64]) -> list[NDArray[np.float64]]:
         """``q`` with every roll joint at its bound moved by 2 pi inwards (none if none is)."""
+        ql = q.tolist()
+        shift = [(j, -2.0 * np.pi if ql[j] >= self._upper_l[j] - 1e-6 else 2.0 * np.pi) for j in self._roll_l
+                 if ql[j] >= self._upper_l[j] - 1e-6 or ql[j] <= self._lower_l[j] + 1e-6]
+        if not shift:
+            return []
         seed = q.copy()
-        for j in self._roll.tolist():
-            if q[j] >= self.upper[j] - 1e-6:
-                seed[j] -= 2.0 * np.pi
-            elif q[j] <= self.lower[j] + 1e-6:
-                seed[j] += 2.0 * np.pi
-        return [] if np.array_equal(seed, q) else [seed]
+        for j, d in shift:
+            seed[j] += d
+        return [seed]
 
     def track(self, pos: ArrayLike, quat: ArrayLike | None = None, dt: float | None = None) -> IKResult:
         """Follow a stream of targets: warm start from the previous answer.
@@ -672,7 +756,8 @@ class FetchIK:
         Args:
             pos, quat: target in the base frame (``quat`` None = position only).
             dt: seconds since the previous target; each joint moves at most its Fetch velocity
-                limit times ``dt`` (``dt`` capped at ``MAX_STEP_DT``). None = 1/60 s. The first
+                limit times ``dt`` (``recover_speed`` times that while catching up after the
+                target was beyond reach; capped at the limit times ``MAX_STEP_DT``). None = 1/60 s. The first
                 call of a stream (or after :meth:`reset` without joints) solves to convergence
                 from ``HOME_JOINTS``.
         """
@@ -685,12 +770,18 @@ class FetchIK:
         self._t += dt
         q_prev = self._last
         reach = self.vmax * min(dt, MAX_STEP_DT)
-        lo_b, hi_b = self._bounds(q_prev)
-        lo, hi = np.maximum(lo_b, q_prev - reach), np.minimum(hi_b, q_prev + reach)
         # position first from when the target leaves the reach sphere until the pose is met
         # again; otherwise the pose weight of solve (see the module notes)
         if not self._in_reach():
             self._recovering = True
+            self._back_at = None
+        elif self._recovering:  # back within reach: catch up at recover_speed for RECOVER_S
+            if self._back_at is None:
+                self._back_at = self._t
+            if self._t - self._back_at < RECOVER_S - 1e-9:  # no step above the limit over MAX_STEP_DT
+                reach = np.minimum(self.recover_speed * reach, self.vmax * MAX_STEP_DT)
+        lo_b, hi_b = self._bounds(q_prev)
+        lo, hi = np.maximum(lo_b, q_prev - reach), np.minimum(hi_b, q_prev + reach)
         # recovering within reach: keep the revolute joints out of their limit bands where the
         # position allows (see the module notes)
         self._band_k = LIMIT_COST if self._recovering and self._in_reach() else 0.0
@@ -709,14 +800,15 @@ class FetchIK:
             self._dest = None  # the target left the reach of that branch: track locally
         ev, n, w = self._stream_descent(q_prev, w, lo, hi)
         iters += n
-        limited = bool(np.any(np.abs(ev.q - q_prev) >= reach * (1.0 - 1e-9)))
+        limited = not _within(np.abs(ev.q - q_prev).tolist(), self._zeros_l, (reach * (1.0 - 1e-9)).tolist(), strict=True)
         if (ev.pe <= STUCK_POS and ev.re <= STUCK_ROT) or limited:  # nearly met, or at full speed: not stuck
             self._stuck_ref = None
         elif not self._stuck(ev):
             pass
-        elif self._recovering and ev.pe <= POS_TOL and not self._unwound_seeds(ev.q):
-            # recovering with the position met: the pose weight takes the orientation on from here
-            # (a global choice would move the arm off the target through joint space for it)
+        elif ev.pe <= POS_TOL and not self._unwound_seeds(ev.q):
+            # the position met (and no roll joint at its bound): no global choice, which would
+            # move the grip point off the target through joint space for the orientation alone;
+            # recovering, the pose weight takes the orientation on from here
             self._recovering = False
         elif self._may_search():
             dest = self._global(q_prev, self._unwound_seeds(ev.q))
@@ -735,7 +827,9 @@ class FetchIK:
         return self._result(ev, iters, velocity_limited=limited and not self._converged(ev))
 
 
-def _within(values: list[float], lower: list[float], upper: list[float]) -> bool:
-    """lower <= values <= upper elementwise (False for NaN), on Python floats: cheaper than
-    numpy for seven numbers."""
+def _within(values: list[float], lower: list[float], upper: list[float], strict: bool = False) -> bool:
+    """lower <= values <= upper elementwise (``strict``: lower < values < upper for the upper
+    bound; False for NaN), on Python floats: cheaper than numpy for seven numbers."""
+    if strict:
+        return all(lo < v < hi for v, lo, hi in zip(values, lower, upper))
     return all(lo <= v <= hi for v, lo, hi in zip(values, lower, upper))
