@@ -348,7 +348,6 @@ class FetchIK:
         margin = LIMIT_MARGIN + 1e-6  # IKResult.at_limit: at the box's edge (within 1e-6 rad)
         self._at_lo, self._at_hi = self.kin.lower + margin, self.kin.upper - margin
         self._at_lo_l, self._at_hi_l = self._at_lo.tolist(), self._at_hi.tolist()
-        self._zeros_l = [-1.0] * 7  # a lower bound no |step| reaches (for the limited test)
         self._jacp = np.zeros((3, m.nv))
         self._jacr = np.zeros((3, m.nv))
         self._quat = np.zeros(4)
@@ -559,7 +558,7 @@ class FetchIK:
             pos_error=ev.pe,
             rot_error=ev.re,
             converged=bool(ev.pe <= POS_TOL and ev.re <= ROT_TOL),
-            at_limit=not _within(q.tolist(), self._at_lo_l, self._at_hi_l, strict=True),
+            at_limit=any(v <= lo or v >= hi for v, lo, hi in zip(q.tolist(), self._at_lo_l, self._at_hi_l)),
             velocity_limited=velocity_limited,
             iterations=iterations,
         )
@@ -800,7 +799,7 @@ class FetchIK:
             self._dest = None  # the target left the reach of that branch: track locally
         ev, n, w = self._stream_descent(q_prev, w, lo, hi)
         iters += n
-        limited = not _within(np.abs(ev.q - q_prev).tolist(), self._zeros_l, (reach * (1.0 - 1e-9)).tolist(), strict=True)
+        limited = any(a >= r for a, r in zip(np.abs(ev.q - q_prev).tolist(), (reach * (1.0 - 1e-9)).tolist()))
         if (ev.pe <= STUCK_POS and ev.re <= STUCK_ROT) or limited:  # nearly met, or at full speed: not stuck
             self._stuck_ref = None
         elif not self._stuck(ev):
@@ -827,9 +826,7 @@ class FetchIK:
         return self._result(ev, iters, velocity_limited=limited and not self._converged(ev))
 
 
-def _within(values: list[float], lower: list[float], upper: list[float], strict: bool = False) -> bool:
-    """lower <= values <= upper elementwise (``strict``: lower < values < upper for the upper
-    bound; False for NaN), on Python floats: cheaper than numpy for seven numbers."""
-    if strict:
-        return all(lo < v < hi for v, lo, hi in zip(values, lower, upper))
+def _within(values: list[float], lower: list[float], upper: list[float]) -> bool:
+    """lower <= values <= upper elementwise (False for NaN), on Python floats: cheaper than
+    numpy for seven numbers."""
     return all(lo <= v <= hi for v, lo, hi in zip(values, lower, upper))
